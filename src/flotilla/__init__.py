@@ -1,0 +1,27 @@
+"""flotilla: finite-time formation control with obstacle avoidance for fleets of AUVs.
+
+Quick use::
+
+    import flotilla
+    scenario = flotilla.load_scenario("paper")
+    result = flotilla.simulate(scenario, method="CNL-FC")
+    result.metrics["min_inter_agent_distance"]
+    result.save("out/")            # metrics.json + result.nc
+    ds = flotilla.load("out/result.nc")
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("flotilla")
+except PackageNotFoundError:  # running from a source tree without installing
+    __version__ = "0.0.0+unknown"
+
+from .errors import FailureEvent, FlotillaError, ScenarioError, SimulationFailure
+from .params import METHODS, Params, Watch, method_params
+from .results import Result, load, simulate
+from .scenario import Scenario, load_scenario, parse_scenario
+
+__all__ = ["__version__", "FailureEvent", "FlotillaError", "ScenarioError", "SimulationFailure",
+           "METHODS", "Params", "Watch", "method_params", "Result", "load", "simulate", "Scenario",
+           "load_scenario", "parse_scenario"]

@@ -1,0 +1,78 @@
+"""Typed errors of flotilla.
+
+``FlotillaError`` is the root. ``ScenarioError`` is raised before a run for bad input and
+names the file, the key, the value and what is allowed. ``SimulationFailure`` describes an
+event that ended a run (it is *recorded* in the result and in ``metrics.json``; the library
+never raises it from inside the compiled loop, but ``Result.raise_for_status()`` turns it into
+an exception for callers who prefer one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class FlotillaError(Exception):
+    """Root of every error flotilla raises on purpose."""
+
+
+class ScenarioError(FlotillaError, ValueError):
+    """A scenario file or value is not valid.
+
+    Parameters
+    ----------
+    file : str or None
+        The scenario file ("<dict>" for an in-memory scenario).
+    key : str
+        Dotted key, e.g. ``simulation.dt`` or ``formation.offsets[3]``.
+    value : object
+        The offending value (shown with ``repr``, shortened).
+    allowed : str
+        What would be accepted.
+    """
+
+    def __init__(self, file: str | None, key: str, value: object, allowed: str):
+        self.file = file or "<scenario>"
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        super().__init__(f"{self.file}: {key} = {shown}: {allowed}")
+
+
+FAILURE_KINDS = ("left_funnel", "entered_obstacle", "vsp_stalled", "diverged")
+
+
+@dataclass(frozen=True)
+class FailureEvent:
+    """The first event that ended a run.
+
+    ``agent`` is 1-based (as in the paper); ``axis`` is one of ``"x"``, ``"y"``, ``"psi"``
+    or None where no axis applies; ``time`` is in seconds.
+    """
+
+    kind: str
+    agent: int | None
+    axis: str | None
+    time: float
+    message: str
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "agent": self.agent,
+            "axis": self.axis,
+            "time": self.time,
+            "message": self.message,
+        }
+
+
+class SimulationFailure(FlotillaError, RuntimeError):
+    """A run ended early: left the funnel, a VSP entered an obstacle, a VSP stalled, or the
+    state became non-finite. Carries the :class:`FailureEvent`."""
+
+    def __init__(self, event: FailureEvent):
+        self.event = event
+        super().__init__(event.message)

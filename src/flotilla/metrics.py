@@ -1,0 +1,111 @@
+"""Metrics of one run, as written to ``metrics.json``.
+
+Every minimum is taken over *every integration step* (the compiled loop's monitors), not only
+over the saved samples. Keys (documented in ``docs/results.md``):
+
+``status``, ``failure``, ``method``, ``duration``, ``dt``, ``n_agents``,
+``min_distance_to_obstacle_centre`` [K], ``min_distance_to_obstacle_centre_agent`` [K],
+``min_inter_agent_distance``, ``min_inter_agent_pair``, ``obstacle_windows``,
+``tracking_iae`` [N], ``tracking_itae`` [N], ``learning_iae`` [N], ``learning_itae`` [N],
+``error_range`` [N][3][2], ``transient``, ``settling_time`` [N], ``funnel_margin``,
+``wall_time_s``, and the extras listed in ``docs/results.md``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def windows(active: np.ndarray, dt: float) -> list[list[float]]:
+    """[[t0, t1], ...] of the runs of True in ``active`` (step k+1 at time (k+1) dt)."""
+    out = []
+    if active.size == 0:
+        return out
+    a = np.concatenate([[False], active.astype(bool), [False]])
+    edges = np.flatnonzero(np.diff(a.astype(np.int8)))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        out.append([round((start + 1) * dt, 10), round(stop * dt, 10)])
+    return out
+
+
+def compute(raw, scenario, p, dt: float, status: str) -> dict:
+    """metrics.json content for a :class:`~flotilla.simulate.RawRun`."""
+    mon = raw.monitor
+    rec = raw.record
+    n = p.offsets.shape[0]
+    final_integrals = raw.final_state_integrals
+    t_end = raw.steps * dt
+    sim = scenario["simulation"]
+    settling = []
+    for i in range(n):
+        last = mon.last_unsettled[i]
+        if last < 0:
+            settling.append(0.0)
+        elif last >= t_end - 0.5 * dt:
+            settling.append(None)
+        else:
+            settling.append(round(last + dt, 10))
+    if np.all(np.isfinite(mon.error_min)):
+        error_range = [[[float(mon.error_min[i, j]), float(mon.error_max[i, j])] for j in range(3)]
+                       for i in range(n)]
+    else:
+        error_range = None
+    grid_exit = [float(x) for x in mon.grid_out_time]
+    warnings = []
+    if max(grid_exit, default=0.0) > 0.0:
+        worst = int(np.argmax(mon.grid_out_time))
+        warnings.append(
+            f"velocities left the RBF grid for up to {max(grid_exit):.2f} s "
+            f"(agent {worst + 1}); f is not learnt there (see rbf.u_range/v_range/r_range)")
+    stalls = [{"agent": i + 1, "onset": float(t)} for i, t in enumerate(mon.stall_onset)
+              if not np.isnan(t)]
+    for s in stalls:
+        warnings.append(f"VSP of agent {s['agent']} stalled from t = {s['onset']:.2f} s")
+    k = p.obstacles.shape[0]
+    iae = final_integrals[:, 0]
+    return {
+        "status": status,
+        "failure": raw.failure.to_dict() if raw.failure is not None else None,
+        "method": scenario.method,
+        "duration": float(sim["duration"]),
+        "dt": float(dt),
+        "n_agents": int(n),
+        "simulated_time": float(t_end),
+        "steps": int(raw.steps),
+        "min_distance_to_obstacle_centre": [_finite_or_none(mon.min_obstacle[j]) for j in range(k)],
+        "min_distance_to_obstacle_centre_agent": [int(mon.min_obstacle_agent[j]) + 1
+                                                  for j in range(k)],
+        "min_inter_agent_distance": _finite_or_none(mon.min_pair[0]) if n > 1 else None,
+        "min_inter_agent_pair": ([int(mon.min_pair_agents[0]) + 1, int(mon.min_pair_agents[1]) + 1]
+                                 if n > 1 else None),
+        "min_inter_agent_time": float(mon.min_pair_time[0]) if n > 1 else None,
+        "obstacle_windows": windows(raw.active_steps, dt),
+        "tracking_iae": [float(x) for x in iae],
+        "tracking_itae": [float(x) for x in final_integrals[:, 1]],
+        "learning_iae": [float(x) for x in final_integrals[:, 2]],
+        "learning_itae": [float(x) for x in final_integrals[:, 3]],
+        "tracking_iae_mean": float(np.mean(iae)),
+        "tracking_itae_mean": float(np.mean(final_integrals[:, 1])),
+        "learning_iae_mean": float(np.mean(final_integrals[:, 2])),
+        "learning_itae_mean": float(np.mean(final_integrals[:, 3])),
+        "error_range": error_range,
+        "transient": float(sim["transient"]),
+        "settling_time": settling,
+        "settle_band": float(sim["settle_band"]),
+        "funnel_margin": _finite_or_none(mon.funnel_margin[0]),
+        "rbf_grid_exit_time": grid_exit,
+        "max_heading_rate_demand": [float(x) for x in mon.max_heading_rate],
+        "max_control": [[float(x) for x in row] for row in mon.max_control],
+        "stalls": stalls,
+        "saddle_remedy": scenario["planner"]["saddle_remedy"],
+        "warnings": warnings,
+        "wall_time_s": float(raw.wall_time_s),
+        "saved_samples": int(rec.time.size),
+    }

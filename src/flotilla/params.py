@@ -1,0 +1,82 @@
+"""Numerical parameters of the closed loop, as seen by the compiled core.
+
+:class:`Params` is a frozen NamedTuple of float64 scalars and arrays (Numba takes it as one
+argument). It is built from a validated :class:`flotilla.scenario.Scenario`; derived values
+(RBF centres) are computed there, never stored as defaults. The three methods of the paper
+are three values of this tuple (:func:`method_params`), not three code paths.
+
+:class:`Watch` holds what the loop monitors but the dynamics do not use.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+METHODS = ("CNL-FC", "CNL", "NNL")
+
+
+class Params(NamedTuple):
+    """Closed-loop parameters. SI units; agents on the leading axis of ``offsets``."""
+
+    mass: np.ndarray  #: (3,) [m11, m22, m33], kg, kg, kg m^2
+    damp_lin: np.ndarray  #: (3,) linear damping, N s/m, N s/m, N m s/rad
+    damp_quad: np.ndarray  #: (3,) quadratic damping, N s^2/m^2, ..., N m s^2/rad^2
+    c1: float  #: VSP position gain, 1/s^2 (eq. 44)
+    c2: float  #: VSP velocity gain, 1/s (eq. 44)
+    k_rep: float  #: potential strength k_s, m^3/s^2 (eq. 13)
+    r_safe: float  #: potential radius R_s, m (eq. 13)
+    offsets: np.ndarray  #: (N, 2) formation offsets l_i, m (eq. 42)
+    ref_position: np.ndarray  #: (2,) q_r at t = 0, m
+    ref_velocity: np.ndarray  #: (2,) p_r, m/s
+    ref_heading: float  #: psi_r, rad (constant)
+    obstacles: np.ndarray  #: (K, 3) rows [O_x, O_y, R_k], m
+    saddle_remedy: int  #: 0 = printed law, 1 = tangential remedy (formation.potential)
+    saddle_gain: float  #: tangential / radial magnitude ratio of the remedy
+    saddle_angle: float  #: half-angle of the cone where the remedy acts, rad
+    funnel_kb: float  #: funnel amplitude, m (eq. 48)
+    funnel_kl: float  #: funnel decay rate, 1/s
+    funnel_kz: float  #: funnel floor, m
+    k1: float  #: eq. 49 linear gain, 1/s
+    kc1: float  #: eq. 49 finite-time gain
+    kr: float  #: finite-time exponent, 0 < kr < 1
+    k2: float  #: eq. 50 linear gain, 1/s
+    kc2: float  #: eq. 50 finite-time gain
+    lev_ka: float  #: Levant gain kappa_1 (eq. 51)
+    lev_kb: float  #: Levant gain kappa_2 (eq. 51)
+    k3: float  #: SPEM linear gain, 1/s (eq. 53)
+    lx: float  #: prediction-error weight lambda_chi (eqs. 53-54)
+    kc3: float  #: SPEM finite-time gain (eq. 53)
+    lam: float  #: learning rate lambda (eq. 54)
+    k4: float  #: weight leakage (eq. 54)
+    composite: float  #: 1.0: weight law with e2 + lx chi; 0.0: e2 only (NNL)
+    rbf_centres: np.ndarray  #: (P, 3) RBF centres on (u, v, r)
+    rbf_width: float  #: RBF width J (eq. 7)
+
+
+class Watch(NamedTuple):
+    """What the compiled loop monitors (not part of the dynamics)."""
+
+    stall_speed: float  #: m/s; a VSP slower than this is stalling
+    stall_time: float  #: s; stalling this long is a stall event
+    stall_ends_run: bool  #: whether a stall event ends the run
+    transient: float  #: s; error ranges are taken over t >= transient
+    settle_band: float  #: settling band on |e1| components (m, m, rad)
+    grid_lo: np.ndarray  #: (3,) lower corner of the RBF grid
+    grid_hi: np.ndarray  #: (3,) upper corner of the RBF grid
+
+
+def method_params(p: Params, method: str) -> Params:
+    """The paper's three methods as parameter settings (section 6, ``READING.md`` section 4).
+
+    ``CNL-FC``: unchanged. ``CNL``: finite-time terms off (kc1 = kc2 = kc3 = 0).
+    ``NNL``: weights learn from the tracking error only (composite = 0).
+    """
+    if method == "CNL-FC":
+        return p
+    if method == "CNL":
+        return p._replace(kc1=0.0, kc2=0.0, kc3=0.0)
+    if method == "NNL":
+        return p._replace(composite=0.0)
+    raise ValueError(f"method = {method!r}: expected one of {', '.join(METHODS)}")

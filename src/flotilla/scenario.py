@@ -1,0 +1,506 @@
+"""Scenario files: schema, loading and validation.
+
+A scenario is one TOML file that describes a whole run. Every key may be left out and then
+takes the paper's value (``docs/scenario.md`` lists every key with its unit and range).
+Validation happens before any run; each problem raises :class:`~flotilla.errors.ScenarioError`
+with one line naming the file, the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import ScenarioError
+from .formation.potential import REMEDY_NONE, REMEDY_TANGENTIAL
+from .learning.rbf import grid_centres
+from .params import METHODS, Params, Watch, method_params
+from .vehicles.auv3dof import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
+
+#: Paper offsets l_1..l_10 (m), with the l6 erratum of READING.md section 2.
+PAPER_OFFSETS = [[30.0, 0.0], [10.0, -20.0], [10.0, 20.0], [-10.0, -40.0], [-10.0, 0.0],
+                 [-10.0, 40.0], [-30.0, -60.0], [-30.0, -30.0], [-30.0, 30.0], [-30.0, 60.0]]
+#: Paper obstacles O_k, R_k (m).
+PAPER_OBSTACLES = [{"center": [500.0, 150.0], "radius": 40.0},
+                   {"center": [300.0, 100.0], "radius": 20.0},
+                   {"center": [300.0, 200.0], "radius": 10.0}]
+REMEDIES = {"none": REMEDY_NONE, "tangential": REMEDY_TANGENTIAL}
+MAX_AGENTS = 100_000
+MAX_STEPS = 10**9
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: kind, default, unit, allowed range, description."""
+
+    kind: str  # float | int | bool | str | vec | rows | ints
+    default: Any
+    unit: str
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    length: int | None = None  # vec length, or row length for rows
+    choices: tuple = ()
+
+    def allowed(self) -> str:
+        if self.kind == "str":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        rng = self.range_text()
+        if self.kind == "vec":
+            return f"an array of {self.length} finite numbers" + (f", each {rng}" if rng else "")
+        if self.kind == "ints":
+            return f"an array of {self.length} integers" + (f", each {rng}" if rng else "")
+        if self.kind == "rows":
+            return f"an array of rows of {self.length} finite numbers"
+        what = "an integer" if self.kind == "int" else "a finite number"
+        return what + (f" {rng}" if rng else "")
+
+    def range_text(self) -> str:
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+        if self.hi is not None:
+            parts.append(f"{'<' if self.hi_open else '<='} {self.hi:g}")
+        return " and ".join(parts)
+
+
+def _f(default, unit, doc, lo=None, hi=None, lo_open=False, hi_open=False):
+    return Key("float", default, unit, doc, lo, hi, lo_open, hi_open)
+
+
+POS = dict(lo=0.0, lo_open=True)
+NONNEG = dict(lo=0.0)
+
+#: The schema: section -> key -> Key. ``obstacle`` (array of tables) is handled apart.
+SCHEMA: dict[str, dict[str, Key]] = {
+    "simulation": {
+        "duration": _f(500.0, "s", "simulated time T", hi=1e7, **POS),
+        "dt": _f(0.01, "s", "fixed RK4 step", hi=1.0, **POS),
+        "method": Key("str", "CNL-FC", "", "controller variant (paper section 6)",
+                      choices=METHODS),
+        "save_interval": _f(0.1, "s", "time between saved samples (rounded to a multiple of dt)",
+                            **POS),
+        "transient": _f(10.0, "s", "error ranges are taken over t >= transient", **NONNEG),
+        "settle_band": _f(0.05, "m, m, rad", "band on every |e1| component for settling_time",
+                          **POS),
+        "stall_speed": _f(0.02, "m/s", "a VSP slower than this is stalling", **POS),
+        "stall_time": _f(5.0, "s", "stalling this long in a row is a vsp_stalled event", **POS),
+        "stall_ends_run": Key("bool", True, "", "whether a vsp_stalled event ends the run"),
+    },
+    "reference": {
+        "position": Key("vec", [200.0, 150.0], "m", "TRP position q_r at t = 0", length=2),
+        "velocity": Key("vec", [1.0, 0.0], "m/s", "TRP velocity p_r (constant)", length=2),
+        "heading": _f(0.0, "rad", "formation heading psi_r (constant)", lo=-10.0, hi=10.0),
+    },
+    "formation": {
+        "offsets": Key("rows", PAPER_OFFSETS, "m", "slot offsets l_i, one row [lx, ly] per agent",
+                       length=2),
+    },
+    "initial": {
+        "pose": Key("rows", None, "m, m, rad",
+                    "initial poses [x, y, psi], one row per agent (default: drawn with seed)",
+                    length=3),
+        "velocity": Key("rows", None, "m/s, m/s, rad/s", "initial [u, v, r] (default 0)",
+                        length=3),
+        "vsp_position": Key("rows", None, "m", "initial VSP positions (default: AUV positions)",
+                            length=2),
+        "vsp_velocity": Key("rows", None, "m/s",
+                            "initial VSP velocities (default: reference velocity)", length=2),
+        "seed": Key("int", 0, "", "seed for drawing poses when pose is absent", lo=0, hi=2**63 - 1),
+        "spread": _f(40.0, "m", "half-width of the square poses are drawn in", hi=1e6, **POS),
+    },
+    "vehicle": {
+        "mass": Key("vec", list(PAPER_MASS), "kg, kg, kg m^2", "diagonal of M", length=3, lo=0.0,
+                    lo_open=True),
+        "damping_linear": Key("vec", list(PAPER_DAMPING_LINEAR), "N s/m, N s/m, N m s/rad",
+                              "linear damping", length=3, lo=0.0),
+        "damping_quadratic": Key("vec", list(PAPER_DAMPING_QUADRATIC),
+                                 "N s^2/m^2, N s^2/m^2, N m s^2/rad^2", "quadratic damping",
+                                 length=3, lo=0.0),
+    },
+    "planner": {
+        "c1": _f(0.05, "1/s^2", "VSP position gain (eq. 44)", **POS),
+        "c2": _f(0.5, "1/s", "VSP velocity gain (eq. 44)", **POS),
+        "potential_gain": _f(4.0, "m^3/s^2", "potential strength k_s (eq. 13)", **NONNEG),
+        "safety_radius": _f(5.0, "m", "potential radius R_s (eq. 13)", **POS),
+        "saddle_remedy": Key("str", "tangential", "",
+                             "'none' = printed law; 'tangential' = saddle remedy",
+                             choices=tuple(REMEDIES)),
+        "saddle_gain": _f(1.0, "", "tangential / radial magnitude of the remedy", **NONNEG),
+        "saddle_angle": _f(0.2, "rad", "half-angle of the cone where the remedy acts", lo=0.0,
+                           hi=math.pi / 2, lo_open=True),
+    },
+    "funnel": {
+        "amplitude": _f(10.0, "m", "k_b in m(t) = k_b exp(-k_l t) + k_z", **NONNEG),
+        "decay": _f(0.07, "1/s", "k_l", **NONNEG),
+        "floor": _f(1.0, "m", "k_z", **POS),
+    },
+    "controller": {
+        "k1": _f(5.0, "1/s", "eq. 49 linear gain", **POS),
+        "kc1": _f(0.5, "", "eq. 49 finite-time gain", **NONNEG),
+        "kr": _f(0.6, "", "finite-time exponent", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        "k2": _f(5.0, "1/s", "eq. 50 linear gain", **POS),
+        "kc2": _f(0.5, "", "eq. 50 finite-time gain", **NONNEG),
+    },
+    "differentiator": {
+        "kappa1": _f(100.0, "", "Levant gain kappa_1 (eq. 51)", **POS),
+        "kappa2": _f(1e-4, "", "Levant gain kappa_2 (eq. 51)", **NONNEG),
+    },
+    "learning": {
+        "k3": _f(0.1, "1/s", "SPEM linear gain (eq. 53)", **NONNEG),
+        "lambda_chi": _f(200.0, "", "prediction-error weight (eqs. 53-54)", **NONNEG),
+        "kc3": _f(0.1, "", "SPEM finite-time gain (eq. 53)", **NONNEG),
+        "rate": _f(0.1, "", "learning rate lambda (eq. 54)", **NONNEG),
+        "leakage": _f(0.01, "", "weight leakage k4 (eq. 54)", **NONNEG),
+    },
+    "rbf": {
+        "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
+                     length=3, lo=1, hi=64),
+        "u_range": Key("vec", [-2.0, 8.0], "m/s", "grid range of u [lo, hi]", length=2),
+        "v_range": Key("vec", [-1.0, 1.0], "m/s", "grid range of v [lo, hi]", length=2),
+        "r_range": Key("vec", [-1.0, 1.0], "rad/s", "grid range of r [lo, hi]", length=2),
+        "width": _f(1.0, "(m/s)^2", "RBF width J (eq. 7)", hi=1e6, **POS),
+    },
+}
+OBSTACLE_KEYS = {"center": Key("vec", None, "m", "obstacle centre O_k", length=2),
+                 "radius": _f(None, "m", "obstacle radius R_k", hi=1e7, **POS)}
+SECTIONS = tuple(SCHEMA) + ("obstacle",)
+
+
+def _suggest(name: str, options) -> str:
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+class _Checker:
+    def __init__(self, file: str):
+        self.file = file
+
+    def fail(self, key, value, allowed):
+        raise ScenarioError(self.file, key, value, allowed)
+
+    def number(self, name, v, spec: Key, integer=False):
+        if integer:
+            if not isinstance(v, int) or isinstance(v, bool):
+                self.fail(name, v, spec.allowed())
+        elif not _is_number(v):
+            self.fail(name, v, spec.allowed())
+        v = int(v) if integer else float(v)
+        if not integer and not math.isfinite(v):
+            self.fail(name, v, spec.allowed())
+        if spec.lo is not None and (v < spec.lo or (spec.lo_open and v == spec.lo)):
+            self.fail(name, v, spec.allowed())
+        if spec.hi is not None and (v > spec.hi or (spec.hi_open and v == spec.hi)):
+            self.fail(name, v, spec.allowed())
+        return v
+
+    def value(self, name, v, spec: Key):
+        if spec.kind == "float":
+            return self.number(name, v, spec)
+        if spec.kind == "int":
+            return self.number(name, v, spec, integer=True)
+        if spec.kind == "bool":
+            if not isinstance(v, bool):
+                self.fail(name, v, spec.allowed())
+            return v
+        if spec.kind == "str":
+            if v not in spec.choices:
+                self.fail(name, v, spec.allowed() + _suggest(str(v), spec.choices))
+            return v
+        if spec.kind in ("vec", "ints"):
+            if not isinstance(v, list) or len(v) != spec.length:
+                self.fail(name, v, spec.allowed())
+            return [self.number(f"{name}[{j}]", x, spec, integer=spec.kind == "ints")
+                    for j, x in enumerate(v)]
+        if spec.kind == "rows":
+            if not isinstance(v, list) or len(v) == 0:
+                self.fail(name, v, "a non-empty " + spec.allowed())
+            if len(v) > MAX_AGENTS:
+                self.fail(name, f"<{len(v)} rows>", f"at most {MAX_AGENTS} rows")
+            free = Key("float", None, spec.unit, spec.doc)
+            rows = []
+            for i, row in enumerate(v):
+                if not isinstance(row, list) or len(row) != spec.length:
+                    self.fail(f"{name}[{i}]", row, f"a row of {spec.length} finite numbers")
+                rows.append([self.number(f"{name}[{i}][{j}]", x, free) for j, x in enumerate(row)])
+            return rows
+        raise AssertionError(spec.kind)  # schema bug, not user input
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: plain Python values in SI units.
+
+    ``values[section][key]`` holds every key (defaults filled in); ``obstacles`` is a list of
+    ``(center_x, center_y, radius)``; ``source`` the file name (or ``"<dict>"``) and ``text``
+    the file's text (stored in results).
+    """
+
+    values: dict
+    obstacles: tuple
+    source: str = "<dict>"
+    text: str = ""
+    name: str = "scenario"
+    given: dict = field(default_factory=dict)
+
+    def __getitem__(self, section: str) -> dict:
+        return self.values[section]
+
+    @property
+    def method(self) -> str:
+        return self.values["simulation"]["method"]
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.values["formation"]["offsets"])
+
+    def with_method(self, method: str) -> "Scenario":
+        """The same scenario with another controller variant."""
+        _Checker(self.source).value("simulation.method", method, SCHEMA["simulation"]["method"])
+        values = {s: dict(v) for s, v in self.values.items()}
+        values["simulation"]["method"] = method
+        return Scenario(values, self.obstacles, self.source, self.text, self.name, self.given)
+
+    def params(self) -> tuple[Params, Watch]:
+        """Numerical parameters of the compiled core for this scenario's method."""
+        v = self.values
+        rbf = v["rbf"]
+        centres = grid_centres(rbf["nodes"], (rbf["u_range"], rbf["v_range"], rbf["r_range"]))
+        obstacles = np.array(self.obstacles, dtype=np.float64).reshape(-1, 3)
+        pl, ct, lr = v["planner"], v["controller"], v["learning"]
+        p = Params(
+            mass=np.array(v["vehicle"]["mass"], float),
+            damp_lin=np.array(v["vehicle"]["damping_linear"], float),
+            damp_quad=np.array(v["vehicle"]["damping_quadratic"], float),
+            c1=pl["c1"], c2=pl["c2"], k_rep=pl["potential_gain"], r_safe=pl["safety_radius"],
+            offsets=np.array(v["formation"]["offsets"], float),
+            ref_position=np.array(v["reference"]["position"], float),
+            ref_velocity=np.array(v["reference"]["velocity"], float),
+            ref_heading=v["reference"]["heading"], obstacles=obstacles,
+            saddle_remedy=REMEDIES[pl["saddle_remedy"]], saddle_gain=pl["saddle_gain"],
+            saddle_angle=pl["saddle_angle"],
+            funnel_kb=v["funnel"]["amplitude"], funnel_kl=v["funnel"]["decay"],
+            funnel_kz=v["funnel"]["floor"],
+            k1=ct["k1"], kc1=ct["kc1"], kr=ct["kr"], k2=ct["k2"], kc2=ct["kc2"],
+            lev_ka=v["differentiator"]["kappa1"], lev_kb=v["differentiator"]["kappa2"],
+            k3=lr["k3"], lx=lr["lambda_chi"], kc3=lr["kc3"], lam=lr["rate"], k4=lr["leakage"],
+            composite=1.0, rbf_centres=centres, rbf_width=rbf["width"])
+        sim = v["simulation"]
+        w = Watch(sim["stall_speed"], sim["stall_time"], sim["stall_ends_run"], sim["transient"],
+                  sim["settle_band"], centres.min(axis=0), centres.max(axis=0))
+        return method_params(p, self.method), w
+
+    def initial(self) -> dict:
+        """Initial arrays: pose, velocity, vsp_position, vsp_velocity (agents leading)."""
+        ini = self.values["initial"]
+        n = self.n_agents
+        pose = np.array(ini["pose"], float)
+        vel = np.zeros((n, 3)) if ini["velocity"] is None else np.array(ini["velocity"], float)
+        q0 = pose[:, :2].copy() if ini["vsp_position"] is None else np.array(ini["vsp_position"], float)
+        p0 = (np.tile(np.array(self.values["reference"]["velocity"], float), (n, 1))
+              if ini["vsp_velocity"] is None else np.array(ini["vsp_velocity"], float))
+        return {"pose": pose, "velocity": vel, "vsp_position": q0, "vsp_velocity": p0}
+
+
+def random_initial_poses(offsets, ref_position, seed: int, spread: float, min_separation: float,
+                         obstacles=(), max_tries: int = 100_000) -> np.ndarray:
+    """Draw initial poses: positions uniform in a square of half-width ``spread`` around the
+    centroid of the slots at t = 0, headings uniform in [-pi, pi); rejection keeps every pair
+    at least ``min_separation`` apart and every AUV outside the obstacles' safety zones.
+    ``numpy.random.default_rng(seed)`` is the only source of randomness."""
+    offsets = np.asarray(offsets, float)
+    rng = np.random.default_rng(seed)
+    centre = np.asarray(ref_position, float) + offsets.mean(axis=0)
+    out = np.empty((len(offsets), 3))
+    placed = 0
+    for _ in range(max_tries):
+        xy = centre + rng.uniform(-spread, spread, 2)
+        psi = rng.uniform(-math.pi, math.pi)
+        if placed and np.min(np.hypot(*(out[:placed, :2] - xy).T)) < min_separation:
+            continue
+        if any(math.hypot(xy[0] - ox, xy[1] - oy) <= r + min_separation for ox, oy, r in obstacles):
+            continue
+        out[placed] = (xy[0], xy[1], psi)
+        placed += 1
+        if placed == len(offsets):
+            return out
+    raise ScenarioError(None, "initial.spread", spread,
+                        f"too small to place {len(offsets)} agents {min_separation:g} m apart")
+
+
+def from_dict(data: dict, file: str = "<dict>", text: str = "", name: str = "scenario") -> Scenario:
+    """Validate a parsed scenario (as from TOML) and fill in defaults."""
+    ck = _Checker(file)
+    if not isinstance(data, dict):
+        ck.fail("<top level>", data, "a table of sections")
+    values: dict[str, dict] = {}
+    for sec in data:
+        if sec not in SECTIONS:
+            ck.fail(sec, "[...]" if isinstance(data[sec], dict) else data[sec],
+                    "not a section; sections are " + ", ".join(SECTIONS) + _suggest(sec, SECTIONS))
+    for sec, keys in SCHEMA.items():
+        given = data.get(sec, {})
+        if not isinstance(given, dict):
+            ck.fail(sec, given, f"a table [{sec}]")
+        for key in given:
+            if key not in keys:
+                ck.fail(f"{sec}.{key}", given[key],
+                        f"not a key of [{sec}]; keys are " + ", ".join(keys) + _suggest(key, keys))
+        values[sec] = {k: (ck.value(f"{sec}.{k}", given[k], spec) if k in given else spec.default)
+                       for k, spec in keys.items()}
+    obstacles = _obstacles(ck, data)
+    _cross_checks(ck, values, obstacles, data)
+    return Scenario(values, tuple(obstacles), file, text, name,
+                    {s: dict(v) for s, v in data.items() if isinstance(v, dict)})
+
+
+def _obstacles(ck: _Checker, data: dict) -> list:
+    if "obstacle" not in data:
+        return [(o["center"][0], o["center"][1], o["radius"]) for o in PAPER_OBSTACLES]
+    raw = data["obstacle"]
+    if not isinstance(raw, list):
+        ck.fail("obstacle", raw, "an array of tables [[obstacle]] with center and radius")
+    out = []
+    for k, ob in enumerate(raw):
+        name = f"obstacle[{k}]"
+        if not isinstance(ob, dict):
+            ck.fail(name, ob, "a table with center = [x, y] and radius")
+        for key in ob:
+            if key not in OBSTACLE_KEYS:
+                ck.fail(f"{name}.{key}", ob[key], "not a key of [[obstacle]]; keys are center, "
+                        "radius" + _suggest(key, OBSTACLE_KEYS))
+        for key in OBSTACLE_KEYS:
+            if key not in ob:
+                ck.fail(f"{name}.{key}", None, "required: " + OBSTACLE_KEYS[key].allowed())
+        c = ck.value(f"{name}.center", ob["center"], OBSTACLE_KEYS["center"])
+        r = ck.value(f"{name}.radius", ob["radius"], OBSTACLE_KEYS["radius"])
+        out.append((c[0], c[1], r))
+    return out
+
+
+def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
+    sim, ini, pl = v["simulation"], v["initial"], v["planner"]
+    if sim["dt"] > sim["duration"]:
+        ck.fail("simulation.dt", sim["dt"], f"<= simulation.duration = {sim['duration']:g}")
+    if sim["duration"] / sim["dt"] > MAX_STEPS:
+        ck.fail("simulation.duration", sim["duration"],
+                f"at most {MAX_STEPS:g} steps of dt = {sim['dt']:g} s")
+    if sim["save_interval"] < sim["dt"]:
+        ck.fail("simulation.save_interval", sim["save_interval"], f">= simulation.dt = {sim['dt']:g}")
+    for name in ("u_range", "v_range", "r_range"):
+        lo, hi = v["rbf"][name]
+        if not lo < hi:
+            ck.fail(f"rbf.{name}", [lo, hi], "[lo, hi] with lo < hi")
+    offsets = np.array(v["formation"]["offsets"], float)
+    n = len(offsets)
+    r_safe = pl["safety_radius"]
+    for i, l in enumerate(offsets):
+        if math.hypot(*l) <= r_safe:
+            ck.fail(f"formation.offsets[{i}]", list(l),
+                    f"|l_i| > planner.safety_radius = {r_safe:g} m (paper remark 3)")
+    for i in range(n):
+        for j in range(i):
+            if np.array_equal(offsets[i], offsets[j]):
+                ck.fail(f"formation.offsets[{i}]", list(offsets[i]),
+                        f"distinct slots (same as formation.offsets[{j}])")
+    for key in ("pose", "velocity", "vsp_position", "vsp_velocity"):
+        if ini[key] is not None and len(ini[key]) != n:
+            ck.fail(f"initial.{key}", f"<{len(ini[key])} rows>",
+                    f"{n} rows, one per agent of formation.offsets")
+    if ini["pose"] is None:
+        ini["pose"] = random_initial_poses(offsets, v["reference"]["position"], ini["seed"],
+                                           ini["spread"], 2.0 * r_safe, obstacles).tolist()
+    pose = np.array(ini["pose"], float)
+    q0 = pose[:, :2] if ini["vsp_position"] is None else np.array(ini["vsp_position"], float)
+    pkey = "initial.pose" if ini["vsp_position"] is None else "initial.vsp_position"
+    for i in range(n):
+        for j in range(i):
+            if np.array_equal(pose[i, :2], pose[j, :2]):
+                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                        f"distinct positions (same as initial.pose[{j}])")
+            if np.array_equal(q0[i], q0[j]):
+                ck.fail(f"{pkey}[{i}]", list(q0[i]), f"distinct VSP positions (same as row {j})")
+    for k, (ox, oy, r) in enumerate(obstacles):
+        for i in range(n):
+            if math.hypot(pose[i, 0] - ox, pose[i, 1] - oy) <= r:
+                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                        f"outside obstacle[{k}] (centre [{ox:g}, {oy:g}], radius {r:g} m)")
+            if math.hypot(q0[i, 0] - ox, q0[i, 1] - oy) <= r:
+                ck.fail(f"{pkey}[{i}]", list(q0[i]),
+                        f"a VSP outside obstacle[{k}] (centre [{ox:g}, {oy:g}], radius {r:g} m)")
+    p0 = (np.tile(v["reference"]["velocity"], (n, 1)) if ini["vsp_velocity"] is None
+          else np.array(ini["vsp_velocity"], float))
+    vkey = "reference.velocity" if ini["vsp_velocity"] is None else "initial.vsp_velocity"
+    for i in range(n):
+        if math.hypot(*p0[i]) == 0.0:
+            ck.fail(vkey if ini["vsp_velocity"] is None else f"{vkey}[{i}]", list(p0[i]),
+                    "a non-zero VSP velocity (psi_d = atan2(p_y, p_x) is undefined at 0)")
+    m0 = v["funnel"]["amplitude"] + v["funnel"]["floor"]
+    psi_d0 = np.arctan2(p0[:, 1], p0[:, 0])
+    for i in range(n):
+        e = [pose[i, 0] - q0[i, 0], pose[i, 1] - q0[i, 1],
+             math.remainder(pose[i, 2] - psi_d0[i], 2 * math.pi)]
+        for j, ax in enumerate(("x", "y", "psi")):
+            if not abs(e[j]) < m0:
+                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                        f"inside the funnel at t = 0: |e1_{ax}| = {abs(e[j]):.4g} must be < "
+                        f"m(0) = {m0:g} (the AUV must start near its VSP)")
+
+
+def bundled() -> dict[str, Path]:
+    """Names and paths of the scenarios shipped with the package."""
+    base = resources.files("flotilla") / "scenarios"
+    return {Path(str(p)).stem: Path(str(p)) for p in base.iterdir() if str(p).endswith(".toml")}
+
+
+def load_scenario(path_or_name: str | Path) -> Scenario:
+    """Load and validate a scenario from a TOML file or a bundled name (``"paper"``)."""
+    name = str(path_or_name)
+    path = Path(name)
+    ships = bundled()
+    if not path.exists() and name in ships:
+        path = ships[name]
+    file = str(path)
+    if not path.exists():
+        raise ScenarioError(file, "<file>", name, "an existing TOML file or a bundled scenario ("
+                            + ", ".join(sorted(ships)) + ")" + _suggest(name, ships))
+    if path.is_dir():
+        raise ScenarioError(file, "<file>", name, "a file, not a directory")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(file, "<file>", name, f"a readable file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(file, "<file>", f"byte {exc.start}", "UTF-8 text") from None
+    return parse_scenario(text, file=file, name=path.stem)
+
+
+def parse_scenario(text: str, file: str = "<string>", name: str = "scenario") -> Scenario:
+    """Parse and validate TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "<syntax>", str(exc).split("\n")[0], "valid TOML") from None
+    except RecursionError:
+        raise ScenarioError(file, "<syntax>", "deep nesting", "valid TOML of sane depth") from None
+    return from_dict(data, file=file, text=text, name=name)
+
+
+Loader = Callable[[str], Scenario]

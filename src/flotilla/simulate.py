@@ -1,0 +1,378 @@
+"""The compiled simulation loop and its Python driver.
+
+The loop integrates the closed loop of all agents with fixed-step RK4 for a *chunk* of steps
+inside compiled code; Python only sees chunk boundaries (progress, early stop, saving).
+After every step the loop checks for failures (computed as flags, never raised):
+
+===================  =========================================================================
+kind                 condition (checked on the state after every integration step)
+===================  =========================================================================
+``diverged``         a non-finite number in the state
+``left_funnel``      some |e1 component| >= m(t) (the output constraint of eq. 48)
+``entered_obstacle`` a VSP inside an obstacle disc, |q_i - O_k| <= R_k
+``vsp_stalled``      a VSP slower than ``stall_speed`` for ``stall_time`` seconds in a row
+                     (ends the run only if ``stall_ends_run``; else recorded and the run goes on)
+===================  =========================================================================
+
+A step that turns the state non-finite is re-integrated from the last good state in 16 RK4
+sub-steps, so that leaving the funnel inside a step is reported as ``left_funnel`` at the
+sub-step where it happened rather than as ``diverged``.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Callable, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .closed_loop import Outputs, closed_loop, rhs
+from .errors import FailureEvent
+from .integrate import rk4
+from .params import Params, Watch
+from .state import pack, unpack
+
+OK, LEFT_FUNNEL, ENTERED_OBSTACLE, VSP_STALLED, DIVERGED = 0, 1, 2, 3, 4
+KIND_NAMES = {LEFT_FUNNEL: "left_funnel", ENTERED_OBSTACLE: "entered_obstacle",
+              VSP_STALLED: "vsp_stalled", DIVERGED: "diverged"}
+AXES = ("x", "y", "psi")
+SUBSTEPS = 16
+
+#: The RK4 step of the closed loop (cached inside :func:`run_chunk`).
+rk4_step = rk4(rhs)
+
+
+class Monitor(NamedTuple):
+    """Running extrema and timers over every integration step (mutated by the loop)."""
+
+    min_obstacle: np.ndarray  #: (K,) min |eta_xy - O_k| over agents and steps, m
+    min_obstacle_agent: np.ndarray  #: (K,) int, 0-based agent of that minimum
+    min_pair: np.ndarray  #: (1,) min inter-agent distance of the AUVs, m
+    min_pair_agents: np.ndarray  #: (2,) int, 0-based pair
+    min_pair_time: np.ndarray  #: (1,) time of that minimum, s
+    error_min: np.ndarray  #: (N, 3) min e1 over t >= transient
+    error_max: np.ndarray  #: (N, 3) max e1 over t >= transient
+    last_unsettled: np.ndarray  #: (N,) last time some |e1_j| > band (-1: never)
+    funnel_margin: np.ndarray  #: (1,) min (m - |e1|)/m
+    grid_out_time: np.ndarray  #: (N,) time with nu outside the RBF grid box, s
+    stall_timer: np.ndarray  #: (N,) current time below stall_speed, s
+    stall_onset: np.ndarray  #: (N,) time a stall event began (NaN: none)
+    max_heading_rate: np.ndarray  #: (N,) max |psi_d_dot|, rad/s
+    max_control: np.ndarray  #: (N, 3) max |mu|
+
+
+def new_monitor(n: int, k: int) -> Monitor:
+    return Monitor(
+        np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
+        np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
+        np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
+        np.zeros((n, 3)))
+
+
+class Record(NamedTuple):
+    """Saved samples of one chunk (time on the leading axis)."""
+
+    time: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    desired_pose: np.ndarray
+    tracking_error: np.ndarray
+    funnel: np.ndarray
+    control: np.ndarray
+    virtual_control: np.ndarray
+    vsp_position: np.ndarray
+    vsp_velocity: np.ndarray
+    f: np.ndarray
+    f_estimate: np.ndarray
+    prediction_error: np.ndarray
+    weight_norm: np.ndarray
+    integrals: np.ndarray
+
+
+@njit(cache=True)
+def new_record(n_save, n):
+    z3 = np.zeros((n_save, n, 3))
+    return Record(np.zeros(n_save), z3.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(n_save),
+                  z3.copy(), z3.copy(), np.zeros((n_save, n, 2)), np.zeros((n_save, n, 2)),
+                  z3.copy(), z3.copy(), z3.copy(), np.zeros((n_save, n)), np.zeros((n_save, n, 4)))
+
+
+@njit(cache=True)
+def store(rec, j, t, s, out):
+    rec.time[j] = t
+    rec.pose[j] = s.pose
+    rec.velocity[j] = s.velocity
+    rec.desired_pose[j] = out.desired_pose
+    rec.tracking_error[j] = out.tracking_error
+    rec.funnel[j] = out.funnel
+    rec.control[j] = out.control
+    rec.virtual_control[j] = out.nu_c
+    rec.vsp_position[j] = s.vsp_position
+    rec.vsp_velocity[j] = s.vsp_velocity
+    rec.f[j] = out.f
+    rec.f_estimate[j] = out.f_estimate
+    rec.prediction_error[j] = out.prediction_error
+    for i in range(s.pose.shape[0]):
+        rec.weight_norm[j, i] = np.sqrt(np.sum(s.weights[i] ** 2))
+    rec.integrals[j] = s.integrals
+
+
+@njit(cache=True)
+def first_nonfinite_agent(s):
+    for i in range(s.pose.shape[0]):
+        if not (np.all(np.isfinite(s.pose[i])) and np.all(np.isfinite(s.velocity[i]))
+                and np.all(np.isfinite(s.vsp_position[i])) and np.all(np.isfinite(s.vsp_velocity[i]))
+                and np.isfinite(s.psi_d[i]) and np.all(np.isfinite(s.nu_e[i]))
+                and np.all(np.isfinite(s.nu_g[i])) and np.all(np.isfinite(s.nu_hat[i]))
+                and np.all(np.isfinite(s.weights[i])) and np.all(np.isfinite(s.integrals[i]))):
+            return i
+    return -1
+
+
+@njit(cache=True)
+def funnel_violation(out):
+    """(agent, axis) of the first |e1| >= m, or (-1, -1)."""
+    e = out.tracking_error
+    for i in range(e.shape[0]):
+        for j in range(3):
+            if not (abs(e[i, j]) < out.funnel):
+                return i, j
+    return -1, -1
+
+
+@njit(cache=True)
+def observe(t, x, dt, p, w, mon):
+    """Check one state for failures and update the monitors.
+
+    Returns (code, agent, axis, obstacle_active, outputs). ``obstacle_active`` is True when
+    some VSP is within R_s of an obstacle boundary (its repulsion acts).
+    """
+    n = p.offsets.shape[0]
+    s = unpack(x, n, p.rbf_centres.shape[0])
+    bad = first_nonfinite_agent(s)
+    _, out = closed_loop(t, s, p)
+    if bad >= 0:
+        return DIVERGED, bad, -1, False, out
+    i, j = funnel_violation(out)
+    if i >= 0:
+        return LEFT_FUNNEL, i, j, False, out
+    active = False
+    for i in range(n):
+        for k in range(p.obstacles.shape[0]):
+            dx = s.vsp_position[i, 0] - p.obstacles[k, 0]
+            dy = s.vsp_position[i, 1] - p.obstacles[k, 1]
+            d = np.sqrt(dx * dx + dy * dy) - p.obstacles[k, 2]
+            if d <= 0.0:
+                return ENTERED_OBSTACLE, i, k, False, out
+            if d <= p.r_safe:
+                active = True
+    # AUV distances to obstacle centres and to each other.
+    for k in range(p.obstacles.shape[0]):
+        for i in range(n):
+            dx = s.pose[i, 0] - p.obstacles[k, 0]
+            dy = s.pose[i, 1] - p.obstacles[k, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < mon.min_obstacle[k]:
+                mon.min_obstacle[k] = d
+                mon.min_obstacle_agent[k] = i
+    for i in range(n):
+        for jj in range(i + 1, n):
+            dx = s.pose[i, 0] - s.pose[jj, 0]
+            dy = s.pose[i, 1] - s.pose[jj, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < mon.min_pair[0]:
+                mon.min_pair[0] = d
+                mon.min_pair_agents[0] = i
+                mon.min_pair_agents[1] = jj
+                mon.min_pair_time[0] = t
+    e = out.tracking_error
+    m = out.funnel
+    stalled = -1
+    for i in range(n):
+        unsettled = False
+        for j in range(3):
+            a = abs(e[i, j])
+            margin = (m - a) / m
+            if margin < mon.funnel_margin[0]:
+                mon.funnel_margin[0] = margin
+            if a > w.settle_band:
+                unsettled = True
+            if t >= w.transient:
+                mon.error_min[i, j] = min(mon.error_min[i, j], e[i, j])
+                mon.error_max[i, j] = max(mon.error_max[i, j], e[i, j])
+            mon.max_control[i, j] = max(mon.max_control[i, j], abs(out.control[i, j]))
+        if unsettled:
+            mon.last_unsettled[i] = t
+        nu = s.velocity[i]
+        for j in range(3):
+            if nu[j] < w.grid_lo[j] or nu[j] > w.grid_hi[j]:
+                mon.grid_out_time[i] += dt
+                break
+        mon.max_heading_rate[i] = max(mon.max_heading_rate[i], abs(out.psi_d_dot[i]))
+        speed = np.sqrt(s.vsp_velocity[i, 0] ** 2 + s.vsp_velocity[i, 1] ** 2)
+        if speed < w.stall_speed:
+            mon.stall_timer[i] += dt
+            if mon.stall_timer[i] >= w.stall_time and np.isnan(mon.stall_onset[i]):
+                mon.stall_onset[i] = t - mon.stall_timer[i]
+                if stalled < 0:
+                    stalled = i
+        else:
+            mon.stall_timer[i] = 0.0
+    if stalled >= 0 and w.stall_ends_run:
+        return VSP_STALLED, stalled, -1, active, out
+    return OK, -1, -1, active, out
+
+
+@njit(cache=True)
+def run_chunk(x, k0, n_steps, dt, save_every, p, w, mon):
+    """Advance x from step k0 by up to n_steps RK4 steps of the closed loop.
+
+    Returns (x, steps_done, code, agent, axis, t_event, active flags (n_steps,), record).
+    Samples are saved at every step index that is a multiple of ``save_every``.
+    """
+    n = p.offsets.shape[0]
+    n_save = 0
+    for k in range(k0 + 1, k0 + n_steps + 1):
+        if k % save_every == 0:
+            n_save += 1
+    rec = new_record(n_save, n)
+    active = np.zeros(n_steps, np.bool_)
+    j = 0
+    for step in range(n_steps):
+        k = k0 + step
+        t = k * dt
+        x_new = rk4_step(t, x, dt, p)
+        t_new = (k + 1) * dt
+        if not np.all(np.isfinite(x_new)):
+            # Re-integrate the failed step finely to find what happened first.
+            h = dt / SUBSTEPS
+            xs = x
+            for sub in range(SUBSTEPS):
+                xs_new = rk4_step(t + sub * h, xs, h, p)
+                code, agent, axis, _, _ = observe(t + (sub + 1) * h, xs_new, 0.0, p, w, mon)
+                if code == LEFT_FUNNEL or code == DIVERGED:
+                    return x, step, code, agent, axis, t + (sub + 1) * h, active[:step], truncate(rec, j)
+                xs = xs_new
+            return x, step, DIVERGED, 0, -1, t_new, active[:step], truncate(rec, j)
+        code, agent, axis, act, out = observe(t_new, x_new, dt, p, w, mon)
+        if code != OK:
+            return x, step, code, agent, axis, t_new, active[:step], truncate(rec, j)
+        active[step] = act
+        x = x_new
+        if (k + 1) % save_every == 0:
+            store(rec, j, t_new, unpack(x, n, p.rbf_centres.shape[0]), out)
+            j += 1
+    return x, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, rec
+
+
+@njit(cache=True)
+def truncate(rec, j):
+    return Record(rec.time[:j], rec.pose[:j], rec.velocity[:j], rec.desired_pose[:j],
+                  rec.tracking_error[:j], rec.funnel[:j], rec.control[:j], rec.virtual_control[:j],
+                  rec.vsp_position[:j], rec.vsp_velocity[:j], rec.f[:j], rec.f_estimate[:j],
+                  rec.prediction_error[:j], rec.weight_norm[:j], rec.integrals[:j])
+
+
+@njit(cache=True)
+def initial_record(x, p, w, mon):
+    """Observe and record the state at t = 0."""
+    code, agent, axis, act, out = observe(0.0, x, 0.0, p, w, mon)
+    rec = new_record(1, p.offsets.shape[0])
+    store(rec, 0, 0.0, unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]), out)
+    return code, agent, axis, act, rec
+
+
+@njit(cache=True)
+def virtual_control_at(t, x, p):
+    """nu_c of every agent at (t, x), used to start the differentiator at nu_e = nu_c(0)."""
+    _, out = closed_loop(t, unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]), p)
+    return out.nu_c.copy()
+
+
+def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
+    """Flat state at t = 0 with the defaults of the core issue: psi_d = heading of the VSP
+    velocity, nu_e = nu_c(0), nu_g = 0, nu_hat = nu(0), W = 0, integrals = 0."""
+    from .state import empty_state
+
+    n = p.offsets.shape[0]
+    x, s = empty_state(n, p.rbf_centres.shape[0])
+    s.pose[:] = pose
+    s.velocity[:] = velocity
+    s.vsp_position[:] = vsp_position
+    s.vsp_velocity[:] = vsp_velocity
+    s.psi_d[:] = np.arctan2(vsp_velocity[:, 1], vsp_velocity[:, 0])
+    s.nu_hat[:] = velocity
+    s.nu_e[:] = virtual_control_at(0.0, x, p)
+    return x
+
+
+def failure_event(code: int, agent: int, axis: int, t: float, p: Params) -> FailureEvent:
+    kind = KIND_NAMES[code]
+    a1 = int(agent) + 1
+    if code == LEFT_FUNNEL:
+        ax = AXES[axis]
+        msg = f"agent {a1} left the performance funnel on axis {ax} at t = {t:.3f} s"
+        return FailureEvent(kind, a1, ax, float(t), msg)
+    if code == ENTERED_OBSTACLE:
+        msg = f"VSP of agent {a1} entered obstacle {int(axis) + 1} at t = {t:.3f} s"
+        return FailureEvent(kind, a1, None, float(t), msg)
+    if code == VSP_STALLED:
+        msg = f"VSP of agent {a1} stalled (speed below the stall threshold) by t = {t:.3f} s"
+        return FailureEvent(kind, a1, None, float(t), msg)
+    msg = f"state of agent {a1} became non-finite at t = {t:.3f} s"
+    return FailureEvent(kind, a1, None, float(t), msg)
+
+
+def _concat(records: list[Record]) -> Record:
+    return Record(*[np.concatenate([getattr(r, f) for r in records]) for f in Record._fields])
+
+
+class RawRun(NamedTuple):
+    record: Record
+    monitor: Monitor
+    active_steps: np.ndarray  #: bool per integration step 1..n (obstacle repulsion active)
+    failure: FailureEvent | None
+    steps: int
+    wall_time_s: float
+    final_state: np.ndarray
+    final_state_integrals: np.ndarray  #: (N, 4) integrals at the last good state
+
+
+def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
+              save_interval: float, progress: Callable[[float, float], None] | None = None,
+              chunk_steps: int = 2000) -> RawRun:
+    """Run the compiled loop chunk by chunk from x0 for ``duration`` seconds.
+
+    ``progress(t, T)`` is called at every chunk boundary.
+    """
+    start = _time.perf_counter()
+    n_total = int(round(duration / dt))
+    save_every = max(1, int(round(save_interval / dt)))
+    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
+    code, agent, axis, _, rec0 = initial_record(x0, p, w, mon)
+    records = [rec0]
+    actives = []
+    failure = None
+    x = x0
+    k = 0
+    if code != OK:
+        failure = failure_event(code, agent, axis, 0.0, p)
+    while failure is None and k < n_total:
+        n = min(chunk_steps, n_total - k)
+        x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, p, w, mon)
+        records.append(rec)
+        actives.append(act)
+        k += done
+        if progress is not None:
+            progress(k * dt, n_total * dt)
+        if code != OK:
+            failure = failure_event(code, agent, axis, t_ev, p)
+    active = np.concatenate(actives) if actives else np.zeros(0, bool)
+    integrals = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]).integrals.copy()
+    return RawRun(_concat(records), mon, active, failure, k, _time.perf_counter() - start, x,
+                  integrals)
+
+
+__all__ = ["integrate", "initial_state", "run_chunk", "Monitor", "Record", "RawRun", "Outputs",
+           "pack"]

@@ -1,0 +1,464 @@
+"""Plain-NumPy twin of the flotilla closed loop (test oracle).
+
+Written from /work/shared/paper/READING.md and the paper
+(/work/shared/paper/000_070e5a568160ad3a.txt), independently of ``src/``.
+Equation numbers are the paper's.  Agents are on the leading axis of every
+array: N agents, P RBF nodes, K obstacles.
+
+State ``s`` (dict of float64 arrays):
+    pose (N,3) [x, y, psi]       velocity (N,3) [u, v, r] (body frame)
+    vsp_position (N,2) q         vsp_velocity (N,2) p
+    psi_d (N,)                   nu_e, nu_g (N,3) Levant states
+    nu_hat (N,3) SPEM state      weights (N,P,3) W
+    integrals (N,4) [IAE_e, ITAE_e, IAE_f, ITAE_f]
+
+Choices made where READING.md leaves one open (all documented, none hidden):
+    * Levant differentiator uses the element-wise |.|^(1/2) (READING.md 3).
+    * nu_c uses "+ h^-1(-k1 z1 - kc1 sig(z1)^kr)" (sign erratum, eq. 49).
+    * mu uses R(psi)^T h z1 (transpose erratum, eq. 50).
+    * The funnel is m(t) = kb exp(-kl t) + kz (Remark 7 with the missing t).
+    * Obstacle repulsion is active for 0 < d <= R_s (outside the disc only).
+    * The optional saddle remedy (``saddle_remedy == 1``) is a departure from
+      the paper: a tangential term on the obstacle's upstream face.
+    * psi_d_dot is the exact derivative of atan2(p_y, p_x); it is undefined
+      (division by zero) when p = 0, and this twin does not guard it.
+"""
+
+import itertools
+import types
+
+import numpy as np
+
+
+STATE_KEYS = ("pose", "velocity", "vsp_position", "vsp_velocity", "psi_d",
+              "nu_e", "nu_g", "nu_hat", "weights", "integrals")
+
+
+# ---------------------------------------------------------------------------
+# Small helpers
+# ---------------------------------------------------------------------------
+
+def sig(x, a):
+    """sig(x)^a = |x|^a sign(x), element-wise (notation of section 4)."""
+    return np.abs(x) ** a * np.sign(x)
+
+
+def wrap(x):
+    """Wrap an angle into (-pi, pi]: pi - mod(pi - x, 2 pi)."""
+    return np.pi - np.mod(np.pi - x, 2.0 * np.pi)
+
+
+def cross2(a, b):
+    """Scalar 2-D cross product a_x b_y - a_y b_x over the last axis."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def perp(a):
+    """Rotate 2-D vectors by +90 degrees: [-a_y, a_x]."""
+    return np.stack([-a[..., 1], a[..., 0]], axis=-1)
+
+
+def rotate(psi, x):
+    """R(psi) x for 3-vectors (eq. 41), R = [[c,-s,0],[s,c,0],[0,0,1]]."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack([c * x[:, 0] - s * x[:, 1],
+                     s * x[:, 0] + c * x[:, 1],
+                     x[:, 2]], axis=-1)
+
+
+def rotate_T(psi, x):
+    """R(psi)^T x = R(psi)^-1 x for 3-vectors (eq. 41 / 49)."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack([c * x[:, 0] + s * x[:, 1],
+                     -s * x[:, 0] + c * x[:, 1],
+                     x[:, 2]], axis=-1)
+
+
+def rot2(angle):
+    """2-D rotation matrix R(alpha) of eq. 8 / eq. 42."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+# ---------------------------------------------------------------------------
+# Plant (eq. 41)
+# ---------------------------------------------------------------------------
+
+def plant_f(nu, p):
+    """f(nu) = M^-1 (-C(nu) nu - D(nu) nu), eq. 41 (element-wise, M diagonal).
+
+    C(nu) = [[0,0,-m22 v],[0,0,m11 u],[m22 v,-m11 u,0]],
+    D(nu) = diag(damp_lin + damp_quad |nu|).
+    """
+    m11, m22, _ = p.mass
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    c_nu = np.stack([-m22 * v * r,
+                     m11 * u * r,
+                     m22 * v * u - m11 * u * v], axis=-1)
+    d_nu = (np.asarray(p.damp_lin) + np.asarray(p.damp_quad) * np.abs(nu)) * nu
+    return (-c_nu - d_nu) / np.asarray(p.mass)
+
+
+def pose_rate(pose, nu):
+    """eta_dot = R(psi) nu, eq. 41."""
+    return rotate(pose[:, 2], nu)
+
+
+def velocity_rate(f, mu, p):
+    """nu_dot = f(nu) + M^-1 mu, eq. 41."""
+    return f + mu / np.asarray(p.mass)
+
+
+# ---------------------------------------------------------------------------
+# Formation planning (eqs. 42-47)
+# ---------------------------------------------------------------------------
+
+def reference_slots(t, p):
+    """Slots q_ri = q_r + R(psi_r) l_i, p_ri = p_r (R_dot = 0), eq. 42."""
+    q_r = np.asarray(p.ref_position) + np.asarray(p.ref_velocity) * t
+    offsets = np.asarray(p.offsets, dtype=float)
+    q_ri = q_r + offsets @ rot2(p.ref_heading).T
+    p_ri = np.broadcast_to(np.asarray(p.ref_velocity, dtype=float),
+                           offsets.shape).copy()
+    return q_ri, p_ri
+
+
+def attraction(q, pv, q_ri, p_ri, p):
+    """Attraction part of tau: c1 (q_ri - q) + c2 (p_ri - p), eq. 44."""
+    return p.c1 * (q_ri - q) + p.c2 * (p_ri - pv)
+
+
+def agent_repulsion(q, p):
+    """s_i = -grad_{q_i} sum_{j!=i} phi(|q_j - q_i|), eq. 45.
+
+    = sum over j with 0 < d_ij <= R_s of (k/2) (q_i - q_j) / d_ij^3.
+    """
+    diff = q[:, None, :] - q[None, :, :]             # (N, N, 2): q_i - q_j
+    d = np.linalg.norm(diff, axis=-1)                # (N, N)
+    active = (d > 0.0) & (d <= p.r_safe)
+    d_safe = np.where(active, d, 1.0)
+    gain = np.where(active, 0.5 * p.k_rep / d_safe ** 3, 0.0)
+    return np.sum(gain[:, :, None] * diff, axis=1)
+
+
+def obstacle_geometry(q, p):
+    """Per (agent, obstacle): n_ik, d_ik = |q_i - O_k| - R_k, eq. 47.
+
+    Returns (rel, rho, d, n, active) with rel = q_i - O_k (N,K,2),
+    rho = |rel|, n = rel/rho and active = 0 < d <= R_s.
+    """
+    obs = np.asarray(p.obstacles, dtype=float).reshape(-1, 3)
+    rel = q[:, None, :] - obs[None, :, :2]
+    rho = np.linalg.norm(rel, axis=-1)
+    d = rho - obs[None, :, 2]
+    active = (d > 0.0) & (d <= p.r_safe)
+    rho_safe = np.where(rho > 0.0, rho, 1.0)
+    n = rel / rho_safe[..., None]
+    return rel, rho, d, n, active
+
+
+def obstacle_repulsion_printed(n, d, active, p):
+    """Printed law s_ik = (k/2) n_ik / d_ik^2 per active obstacle, eq. 46.
+
+    Returns the per-obstacle force F_r (N,K,2) (zero where inactive).
+    """
+    d_safe = np.where(active, d, 1.0)
+    mag = np.where(active, 0.5 * p.k_rep / d_safe ** 2, 0.0)
+    return mag[..., None] * n
+
+
+def saddle_tangent(q, q_ri, p_ri, a, n, active, p):
+    """Tangential saddle remedy per (agent, obstacle); NOT in the paper.
+
+    Departure from eq. 46 documented in READING.md 2: on the upstream face
+    (attraction a pointing at the centre within saddle_angle) add
+    saddle_gain * w * |F_r| * t_hat, t_hat tangent to the disc and turned
+    toward the side of the flow on which the slot lies.  This returns the
+    unit-scaled part w * t_hat (N,K,2); the caller multiplies by gain*|F_r|.
+    """
+    obs = np.asarray(p.obstacles, dtype=float).reshape(-1, 3)
+    centre, radius = obs[None, :, :2], obs[None, :, 2]
+
+    a_norm = np.linalg.norm(a, axis=-1)[:, None]                  # (N,1)
+    a_safe = np.where(a_norm > 0.0, a_norm, 1.0)
+    cos_t = -np.sum(a[:, None, :] * n, axis=-1) / a_safe          # (N,K)
+    cos_on = np.cos(p.saddle_angle)
+    w = np.clip((cos_t - cos_on) / (1.0 - cos_on), 0.0, 1.0)
+    w = np.where(active & (a_norm > 0.0), w, 0.0)
+
+    # flow direction: slot velocity, or the attraction if the slot is at rest
+    pr_norm = np.linalg.norm(p_ri, axis=-1)[:, None]              # (N,1)
+    u_flow = np.where(pr_norm >= 1e-12,
+                      p_ri / np.where(pr_norm > 0, pr_norm, 1.0),
+                      a / a_safe)                                 # (N,2)
+    u_flow = np.broadcast_to(u_flow[:, None, :], n.shape)
+
+    # side of the flow line through O_k: slot first, then VSP, then +1
+    side_slot = cross2(u_flow, q_ri[:, None, :] - centre)
+    side_vsp = cross2(u_flow, q[:, None, :] - centre)
+    tol = 1e-9 * radius
+    sgn = np.where(np.abs(side_slot) > tol, np.sign(side_slot),
+                   np.where(np.abs(side_vsp) > tol, np.sign(side_vsp), 1.0))
+
+    t_raw = sgn[..., None] * perp(u_flow)
+    t_vec = t_raw - np.sum(t_raw * n, axis=-1, keepdims=True) * n
+    t_len = np.linalg.norm(t_vec, axis=-1, keepdims=True)
+    t_hat = np.where(t_len >= 1e-12,
+                     t_vec / np.where(t_len > 0, t_len, 1.0),
+                     sgn[..., None] * perp(n))
+    return np.where((w > 0.0)[..., None], w[..., None] * t_hat, 0.0)
+
+
+def obstacle_repulsion(q, pv, q_ri, p_ri, p):
+    """s_ik of eq. 46 summed over obstacles, plus the optional remedy."""
+    _, _, d, n, active = obstacle_geometry(q, p)
+    force = obstacle_repulsion_printed(n, d, active, p)           # (N,K,2)
+    if int(p.saddle_remedy) == 1:
+        a = attraction(q, pv, q_ri, p_ri, p)
+        mag = np.linalg.norm(force, axis=-1, keepdims=True)
+        force = force + p.saddle_gain * mag * saddle_tangent(
+            q, q_ri, p_ri, a, n, active, p)
+    return np.sum(force, axis=1)
+
+
+def vsp_input(t, q, pv, p):
+    """tau_i = c1 (q_ri - q_i) + c2 (p_ri - p_i) + s_i + s_ik, eq. 44."""
+    q_ri, p_ri = reference_slots(t, p)
+    return (attraction(q, pv, q_ri, p_ri, p)
+            + agent_repulsion(q, p)
+            + obstacle_repulsion(q, pv, q_ri, p_ri, p))
+
+
+def heading_rate(pv, tau):
+    """psi_d_dot = (p_x tau_y - p_y tau_x)/(p_x^2 + p_y^2), d/dt atan2(p_y, p_x)."""
+    return cross2(pv, tau) / np.sum(pv * pv, axis=-1)
+
+
+# ---------------------------------------------------------------------------
+# Controller (eqs. 48-54)
+# ---------------------------------------------------------------------------
+
+def funnel(t, p):
+    """m(t) = kb exp(-kl t) + kz and m_dot(t) (Remark 7, eq. 48)."""
+    decay = p.funnel_kb * np.exp(-p.funnel_kl * t)
+    return float(decay + p.funnel_kz), float(-p.funnel_kl * decay)
+
+
+def tracking_error(pose, desired_pose):
+    """e1 = eta - eta_d with the heading part wrapped into (-pi, pi], eq. 48."""
+    e1 = pose - desired_pose
+    e1[:, 2] = wrap(e1[:, 2])
+    return e1
+
+
+def transformed_error(e1, m):
+    """z1 = atanh(e1/m) = 0.5 ln((1 + e1/m)/(1 - e1/m)), eq. 48."""
+    return np.arctanh(e1 / m)
+
+
+def funnel_gain(e1, m):
+    """h = m / (m^2 - e1^2), element-wise diagonal of eq. 22."""
+    return m / (m * m - e1 * e1)
+
+
+def virtual_control(psi, eta_d_dot, e1, z1, h, m, m_dot, p):
+    """nu_c = R^T [eta_d_dot + (m_dot/m) e1 + h^-1(-k1 z1 - kc1 sig(z1)^kr)].
+
+    Eq. 49 with the sign erratum of READING.md 3 (+ h^-1, not - h^-1).
+    """
+    inner = (eta_d_dot + (m_dot / m) * e1
+             + (-p.k1 * z1 - p.kc1 * sig(z1, p.kr)) / h)
+    return rotate_T(psi, inner)
+
+
+def levant(nu_e, nu_g, nu_c, p):
+    """First-order Levant differentiator, eq. 51 (eq. 23), element-wise.
+
+    nu_f = -ka sqrt|nu_e - nu_c| tanh(nu_e - nu_c) + nu_g,
+    nu_e_dot = nu_f, nu_g_dot = -kb tanh(nu_g - nu_f).
+    Returns (nu_f, nu_e_dot, nu_g_dot).
+    """
+    diff = nu_e - nu_c
+    nu_f = -p.lev_ka * np.sqrt(np.abs(diff)) * np.tanh(diff) + nu_g
+    return nu_f, nu_f, -p.lev_kb * np.tanh(nu_g - nu_f)
+
+
+def rbf(nu, p):
+    """phi_j = exp(-|nu - c_j|^2 / (2 J)) / sqrt(2 pi J), eq. 7. Shape (N,P)."""
+    centres = np.asarray(p.rbf_centres, dtype=float)
+    dist2 = np.sum((nu[:, None, :] - centres[None, :, :]) ** 2, axis=-1)
+    J = p.rbf_width
+    return np.exp(-dist2 / (2.0 * J)) / np.sqrt(2.0 * np.pi * J)
+
+
+def nn_output(weights, phi):
+    """Neural estimate W^T phi (N,3), eq. 6 / eq. 50."""
+    return np.einsum("npk,np->nk", weights, phi)
+
+
+def control_law(psi, f_hat, nu_f, z1, h, e2, p):
+    """mu = M [-W^T phi + nu_f - R^T (h z1) - k2 e2 - kc2 sig(e2)^kr], eq. 50.
+
+    R(psi)^T per the transpose erratum of READING.md 3.
+    """
+    inner = (-f_hat + nu_f - rotate_T(psi, h * z1)
+             - p.k2 * e2 - p.kc2 * sig(e2, p.kr))
+    return np.asarray(p.mass) * inner
+
+
+def spem_rate(f_hat, mu, chi, p):
+    """nu_hat_dot = W^T phi + M^-1 mu + k3 chi + kc3 lx^kr sig(chi)^kr, eq. 53."""
+    return (f_hat + mu / np.asarray(p.mass) + p.k3 * chi
+            + p.kc3 * p.lx ** p.kr * sig(chi, p.kr))
+
+
+def weight_rate(weights, phi, e2, chi, p):
+    """W_dot = lam [phi (e2 + composite lx chi)^T - k4 W], eq. 54.
+
+    composite = 1 gives the composite law (CNL-FC, CNL); 0 gives NNL.
+    """
+    drive = e2 + p.composite * p.lx * chi
+    return p.lam * (phi[:, :, None] * drive[:, None, :] - p.k4 * weights)
+
+
+def integral_rates(t, e1, e_f):
+    """d/dt [IAE_e, ITAE_e, IAE_f, ITAE_f] = [|e1|, t|e1|, |e_f|, t|e_f|] (sec. 6)."""
+    ne1 = np.linalg.norm(e1, axis=-1)
+    nef = np.linalg.norm(e_f, axis=-1)
+    return np.stack([ne1, t * ne1, nef, t * nef], axis=-1)
+
+
+# ---------------------------------------------------------------------------
+# Closed loop
+# ---------------------------------------------------------------------------
+
+def rhs(t, s, p):
+    """Closed-loop right-hand side: returns (ds, out), see module docstring."""
+    pose, nu = s["pose"], s["velocity"]
+    q, pv, psi_d = s["vsp_position"], s["vsp_velocity"], s["psi_d"]
+    psi = pose[:, 2]
+
+    # formation planning (eqs. 42-47)
+    tau = vsp_input(t, q, pv, p)
+    psi_d_dot = heading_rate(pv, tau)
+    desired_pose = np.column_stack([q, psi_d])
+    eta_d_dot = np.column_stack([pv, psi_d_dot])
+
+    # step 1: funnel, transformed error, virtual control (eqs. 48-49)
+    m, m_dot = funnel(t, p)
+    e1 = tracking_error(pose, desired_pose)
+    z1 = transformed_error(e1, m)
+    h = funnel_gain(e1, m)
+    nu_c = virtual_control(psi, eta_d_dot, e1, z1, h, m, m_dot, p)
+
+    # Levant differentiator (eq. 51)
+    nu_f, nu_e_dot, nu_g_dot = levant(s["nu_e"], s["nu_g"], nu_c, p)
+
+    # step 2: neural control (eqs. 7, 50)
+    e2 = nu - nu_c
+    phi = rbf(nu, p)
+    f_hat = nn_output(s["weights"], phi)
+    mu = control_law(psi, f_hat, nu_f, z1, h, e2, p)
+
+    # plant (eq. 41), SPEM (eq. 53), weights (eq. 54), indexes (sec. 6)
+    f_true = plant_f(nu, p)
+    chi = nu - s["nu_hat"]
+    ds = {
+        "pose": pose_rate(pose, nu),
+        "velocity": velocity_rate(f_true, mu, p),
+        "vsp_position": pv.copy(),
+        "vsp_velocity": tau,
+        "psi_d": psi_d_dot,
+        "nu_e": nu_e_dot,
+        "nu_g": nu_g_dot,
+        "nu_hat": spem_rate(f_hat, mu, chi, p),
+        "weights": weight_rate(s["weights"], phi, e2, chi, p),
+        "integrals": integral_rates(t, e1, f_true - f_hat),
+    }
+    out = {
+        "tau": tau,
+        "desired_pose": desired_pose,
+        "tracking_error": e1,
+        "z1": z1,
+        "funnel": m,
+        "nu_c": nu_c,
+        "nu_f": nu_f,
+        "e2": e2,
+        "control": mu,
+        "f": f_true,
+        "f_estimate": f_hat,
+        "prediction_error": chi,
+        "phi": phi,
+    }
+    return ds, out
+
+
+def _advance(s, ds, h):
+    """s + h * ds over the dict of arrays."""
+    return {k: s[k] + h * ds[k] for k in s}
+
+
+def rk4_step(t, s, dt, p):
+    """One classic fourth-order Runge-Kutta step over the state dict."""
+    k1, _ = rhs(t, s, p)
+    k2, _ = rhs(t + 0.5 * dt, _advance(s, k1, 0.5 * dt), p)
+    k3, _ = rhs(t + 0.5 * dt, _advance(s, k2, 0.5 * dt), p)
+    k4, _ = rhs(t + dt, _advance(s, k3, dt), p)
+    return {k: s[k] + (dt / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+            for k in s}
+
+
+def simulate(s0, p, dt, n_steps):
+    """Integrate from t = 0 with n_steps RK4 steps of dt; return final state."""
+    s = {k: np.array(v, dtype=float, copy=True) for k, v in s0.items()}
+    for step in range(n_steps):
+        s = rk4_step(step * dt, s, dt, p)
+    return s
+
+
+# ---------------------------------------------------------------------------
+# Paper parameters (section 6, READING.md)
+# ---------------------------------------------------------------------------
+
+def rbf_grid(n_rbf_grid=(7, 7, 3), ranges=((-2, 8), (-1, 1), (-1, 1))):
+    """Regular grid of RBF centres over (u, v, r), u-major product order.
+
+    Index = (iu * nv + iv) * nr + ir (itertools.product order).
+    """
+    axes = [np.linspace(lo, hi, n) for n, (lo, hi) in zip(n_rbf_grid, ranges)]
+    return np.array(list(itertools.product(*axes)), dtype=float)
+
+
+def paper_params(n_rbf_grid=(7, 7, 3), ranges=((-2, 8), (-1, 1), (-1, 1)),
+                 J=1.0):
+    """Parameters of section 6 with the READING.md errata (l6 = [-10, 40])."""
+    offsets = np.array([[30.0, 0.0], [10.0, -20.0], [10.0, 20.0],
+                        [-10.0, -40.0], [-10.0, 0.0], [-10.0, 40.0],
+                        [-30.0, -60.0], [-30.0, -30.0], [-30.0, 30.0],
+                        [-30.0, 60.0]])
+    return types.SimpleNamespace(
+        # plant (eq. 41)
+        mass=np.array([215.0, 215.0, 80.0]),
+        damp_lin=np.array([100.0, 200.0, 50.0]),
+        damp_quad=np.array([100.0, 300.0, 50.0]),
+        # planner (eqs. 42-47)
+        c1=0.05, c2=0.5, k_rep=4.0, r_safe=5.0,
+        offsets=offsets,
+        ref_position=np.array([200.0, 150.0]),
+        ref_velocity=np.array([1.0, 0.0]),
+        ref_heading=0.0,
+        obstacles=np.array([[500.0, 150.0, 40.0],
+                            [300.0, 100.0, 20.0],
+                            [300.0, 200.0, 10.0]]),
+        saddle_remedy=1, saddle_gain=1.0, saddle_angle=0.2,
+        # funnel (eq. 48)
+        funnel_kb=10.0, funnel_kl=0.07, funnel_kz=1.0,
+        # controller (eqs. 49-54)
+        k1=5.0, kc1=0.5, kr=0.6, k2=5.0, kc2=0.5,
+        lev_ka=100.0, lev_kb=1e-4,
+        k3=0.1, lx=200.0, kc3=0.1, lam=0.1, k4=0.01,
+        composite=1.0,
+        # RBF network (eq. 7)
+        rbf_centres=rbf_grid(n_rbf_grid, ranges),
+        rbf_width=float(J),
+    )

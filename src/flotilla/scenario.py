@@ -8,6 +8,7 @@ with one line naming the file, the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import tomllib
@@ -168,8 +169,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
                      length=3, lo=1, hi=64),
         "u_range": Key("vec", [-2.0, 8.0], "m/s", "grid range of u [lo, hi]", length=2),
-        "v_range": Key("vec", [-1.0, 1.0], "m/s", "grid range of v [lo, hi]", length=2),
-        "r_range": Key("vec", [-1.0, 1.0], "rad/s", "grid range of r [lo, hi]", length=2),
+        "v_range": Key("vec", [-2.5, 2.5], "m/s", "grid range of v [lo, hi]", length=2),
+        "r_range": Key("vec", [-2.0, 2.0], "rad/s", "grid range of r [lo, hi]", length=2),
         "width": _f(1.0, "(m/s)^2", "RBF width J (eq. 7)", hi=1e6, **POS),
     },
 }
@@ -200,7 +201,10 @@ class _Checker:
                 self.fail(name, v, spec.allowed())
         elif not _is_number(v):
             self.fail(name, v, spec.allowed())
-        v = int(v) if integer else float(v)
+        try:
+            v = int(v) if integer else float(v)
+        except OverflowError:  # an integer too large for a float
+            self.fail(name, v, spec.allowed())
         if not integer and not math.isfinite(v):
             self.fail(name, v, spec.allowed())
         if spec.lo is not None and (v < spec.lo or (spec.lo_open and v == spec.lo)):
@@ -229,7 +233,7 @@ class _Checker:
                     for j, x in enumerate(v)]
         if spec.kind == "rows":
             if not isinstance(v, list) or len(v) == 0:
-                self.fail(name, v, "a non-empty " + spec.allowed())
+                self.fail(name, v, f"a non-empty array of rows of {spec.length} finite numbers")
             if len(v) > MAX_AGENTS:
                 self.fail(name, f"<{len(v)} rows>", f"at most {MAX_AGENTS} rows")
             free = Key("float", None, spec.unit, spec.doc)
@@ -247,8 +251,9 @@ class Scenario:
     """A validated scenario: plain Python values in SI units.
 
     ``values[section][key]`` holds every key (defaults filled in); ``obstacles`` is a list of
-    ``(center_x, center_y, radius)``; ``source`` the file name (or ``"<dict>"``) and ``text``
-    the file's text (stored in results).
+    ``(center_x, center_y, radius)``; ``source`` the file name (or ``"<dict>"``), ``text``
+    the file's text (stored in results) and ``given`` the parsed data as written (before
+    defaults), from which :meth:`with_value` re-validates.
     """
 
     values: dict
@@ -269,12 +274,16 @@ class Scenario:
     def n_agents(self) -> int:
         return len(self.values["formation"]["offsets"])
 
+    def with_value(self, key: str, value) -> "Scenario":
+        """A new, re-validated scenario with ``key`` (dotted, e.g. ``simulation.dt``) set."""
+        section, _, name = key.partition(".")
+        data = copy.deepcopy(self.given)
+        data.setdefault(section, {})[name] = value
+        return from_dict(data, file=self.source, text=self.text, name=self.name)
+
     def with_method(self, method: str) -> "Scenario":
         """The same scenario with another controller variant."""
-        _Checker(self.source).value("simulation.method", method, SCHEMA["simulation"]["method"])
-        values = {s: dict(v) for s, v in self.values.items()}
-        values["simulation"]["method"] = method
-        return Scenario(values, self.obstacles, self.source, self.text, self.name, self.given)
+        return self.with_value("simulation.method", method)
 
     def params(self) -> tuple[Params, Watch]:
         """Numerical parameters of the compiled core for this scenario's method."""
@@ -361,12 +370,12 @@ def from_dict(data: dict, file: str = "<dict>", text: str = "", name: str = "sce
             if key not in keys:
                 ck.fail(f"{sec}.{key}", given[key],
                         f"not a key of [{sec}]; keys are " + ", ".join(keys) + _suggest(key, keys))
-        values[sec] = {k: (ck.value(f"{sec}.{k}", given[k], spec) if k in given else spec.default)
+        values[sec] = {k: (ck.value(f"{sec}.{k}", given[k], spec) if k in given
+                           else copy.deepcopy(spec.default))
                        for k, spec in keys.items()}
     obstacles = _obstacles(ck, data)
     _cross_checks(ck, values, obstacles, data)
-    return Scenario(values, tuple(obstacles), file, text, name,
-                    {s: dict(v) for s, v in data.items() if isinstance(v, dict)})
+    return Scenario(values, tuple(obstacles), file, text, name, copy.deepcopy(data))
 
 
 def _obstacles(ck: _Checker, data: dict) -> list:
@@ -411,44 +420,48 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
     r_safe = pl["safety_radius"]
     for i, l in enumerate(offsets):
         if math.hypot(*l) <= r_safe:
-            ck.fail(f"formation.offsets[{i}]", list(l),
+            ck.fail(f"formation.offsets[{i}]", l.tolist(),
                     f"|l_i| > planner.safety_radius = {r_safe:g} m (paper remark 3)")
     for i in range(n):
         for j in range(i):
             if np.array_equal(offsets[i], offsets[j]):
-                ck.fail(f"formation.offsets[{i}]", list(offsets[i]),
+                ck.fail(f"formation.offsets[{i}]", offsets[i].tolist(),
                         f"distinct slots (same as formation.offsets[{j}])")
     for key in ("pose", "velocity", "vsp_position", "vsp_velocity"):
         if ini[key] is not None and len(ini[key]) != n:
             ck.fail(f"initial.{key}", f"<{len(ini[key])} rows>",
                     f"{n} rows, one per agent of formation.offsets")
     if ini["pose"] is None:
-        ini["pose"] = random_initial_poses(offsets, v["reference"]["position"], ini["seed"],
-                                           ini["spread"], 2.0 * r_safe, obstacles).tolist()
+        try:
+            ini["pose"] = random_initial_poses(offsets, v["reference"]["position"], ini["seed"],
+                                               ini["spread"], 2.0 * r_safe, obstacles).tolist()
+        except ScenarioError as exc:  # name this scenario's file, not "<scenario>"
+            ck.fail(exc.key, exc.value, exc.allowed)
     pose = np.array(ini["pose"], float)
     q0 = pose[:, :2] if ini["vsp_position"] is None else np.array(ini["vsp_position"], float)
     pkey = "initial.pose" if ini["vsp_position"] is None else "initial.vsp_position"
     for i in range(n):
         for j in range(i):
             if np.array_equal(pose[i, :2], pose[j, :2]):
-                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                ck.fail(f"initial.pose[{i}]", pose[i].tolist(),
                         f"distinct positions (same as initial.pose[{j}])")
             if np.array_equal(q0[i], q0[j]):
-                ck.fail(f"{pkey}[{i}]", list(q0[i]), f"distinct VSP positions (same as row {j})")
+                ck.fail(f"{pkey}[{i}]", q0[i].tolist(),
+                        f"distinct VSP positions (same as row {j})")
     for k, (ox, oy, r) in enumerate(obstacles):
         for i in range(n):
             if math.hypot(pose[i, 0] - ox, pose[i, 1] - oy) <= r:
-                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                ck.fail(f"initial.pose[{i}]", pose[i].tolist(),
                         f"outside obstacle[{k}] (centre [{ox:g}, {oy:g}], radius {r:g} m)")
             if math.hypot(q0[i, 0] - ox, q0[i, 1] - oy) <= r:
-                ck.fail(f"{pkey}[{i}]", list(q0[i]),
+                ck.fail(f"{pkey}[{i}]", q0[i].tolist(),
                         f"a VSP outside obstacle[{k}] (centre [{ox:g}, {oy:g}], radius {r:g} m)")
     p0 = (np.tile(v["reference"]["velocity"], (n, 1)) if ini["vsp_velocity"] is None
           else np.array(ini["vsp_velocity"], float))
     vkey = "reference.velocity" if ini["vsp_velocity"] is None else "initial.vsp_velocity"
     for i in range(n):
         if math.hypot(*p0[i]) == 0.0:
-            ck.fail(vkey if ini["vsp_velocity"] is None else f"{vkey}[{i}]", list(p0[i]),
+            ck.fail(vkey if ini["vsp_velocity"] is None else f"{vkey}[{i}]", p0[i].tolist(),
                     "a non-zero VSP velocity (psi_d = atan2(p_y, p_x) is undefined at 0)")
     m0 = v["funnel"]["amplitude"] + v["funnel"]["floor"]
     psi_d0 = np.arctan2(p0[:, 1], p0[:, 0])
@@ -457,7 +470,7 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
              math.remainder(pose[i, 2] - psi_d0[i], 2 * math.pi)]
         for j, ax in enumerate(("x", "y", "psi")):
             if not abs(e[j]) < m0:
-                ck.fail(f"initial.pose[{i}]", list(pose[i]),
+                ck.fail(f"initial.pose[{i}]", pose[i].tolist(),
                         f"inside the funnel at t = 0: |e1_{ax}| = {abs(e[j]):.4g} must be < "
                         f"m(0) = {m0:g} (the AUV must start near its VSP)")
 
@@ -496,7 +509,7 @@ def parse_scenario(text: str, file: str = "<string>", name: str = "scenario") ->
     """Parse and validate TOML text."""
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of too many digits
         raise ScenarioError(file, "<syntax>", str(exc).split("\n")[0], "valid TOML") from None
     except RecursionError:
         raise ScenarioError(file, "<syntax>", "deep nesting", "valid TOML of sane depth") from None

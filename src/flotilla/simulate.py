@@ -16,7 +16,9 @@ kind                 condition (checked on the state after every integration ste
 
 A step that turns the state non-finite is re-integrated from the last good state in 16 RK4
 sub-steps, so that leaving the funnel inside a step is reported as ``left_funnel`` at the
-sub-step where it happened rather than as ``diverged``.
+sub-step where it happened rather than as ``diverged``. Near the funnel wall the barrier
+z1 = atanh(e1/m) is singular and the control demand unbounded, so a sub-step that still turns
+non-finite from a state within ``BOUNDARY_MARGIN`` (2 %) of the wall is also ``left_funnel``.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ KIND_NAMES = {LEFT_FUNNEL: "left_funnel", ENTERED_OBSTACLE: "entered_obstacle",
               VSP_STALLED: "vsp_stalled", DIVERGED: "diverged"}
 AXES = ("x", "y", "psi")
 SUBSTEPS = 16
+#: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
+#: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
+BOUNDARY_MARGIN = 0.02
 
 #: The RK4 step of the closed loop (cached inside :func:`run_chunk`).
 rk4_step = rk4(rhs)
@@ -142,6 +147,19 @@ def funnel_violation(out):
 
 
 @njit(cache=True)
+def closest_to_funnel(out):
+    """(agent, axis, margin) of the smallest funnel margin (m - |e1|)/m."""
+    best = np.inf
+    bi, bj = 0, 0
+    for i in range(out.tracking_error.shape[0]):
+        for j in range(3):
+            margin = (out.funnel - abs(out.tracking_error[i, j])) / out.funnel
+            if margin < best:
+                best, bi, bj = margin, i, j
+    return bi, bj, best
+
+
+@njit(cache=True)
 def observe(t, x, dt, p, w, mon):
     """Check one state for failures and update the monitors.
 
@@ -236,34 +254,64 @@ def run_chunk(x, k0, n_steps, dt, save_every, p, w, mon):
     for k in range(k0 + 1, k0 + n_steps + 1):
         if k % save_every == 0:
             n_save += 1
-    rec = new_record(n_save, n)
+    rec = new_record(n_save + 1, n)  # + 1: the last good state when a failure ends the run
     active = np.zeros(n_steps, np.bool_)
-    j = 0
+    jj = 0
     for step in range(n_steps):
         k = k0 + step
         t = k * dt
         x_new = rk4_step(t, x, dt, p)
         t_new = (k + 1) * dt
-        if not np.all(np.isfinite(x_new)):
-            # Re-integrate the failed step finely to find what happened first.
-            h = dt / SUBSTEPS
-            xs = x
-            for sub in range(SUBSTEPS):
-                xs_new = rk4_step(t + sub * h, xs, h, p)
-                code, agent, axis, _, _ = observe(t + (sub + 1) * h, xs_new, 0.0, p, w, mon)
-                if code == LEFT_FUNNEL or code == DIVERGED:
-                    return x, step, code, agent, axis, t + (sub + 1) * h, active[:step], truncate(rec, j)
-                xs = xs_new
-            return x, step, DIVERGED, 0, -1, t_new, active[:step], truncate(rec, j)
-        code, agent, axis, act, out = observe(t_new, x_new, dt, p, w, mon)
+        if np.all(np.isfinite(x_new)):
+            code, agent, axis, act, out = observe(t_new, x_new, dt, p, w, mon)
+            t_event = t_new
+        else:
+            code, agent, axis, t_event = diagnose_step(t, x, x_new, dt, p, w, mon)
         if code != OK:
-            return x, step, code, agent, axis, t_new, active[:step], truncate(rec, j)
+            recs = keep_last(rec, jj, k, x, dt, save_every, p, w, mon)
+            return x, step, code, agent, axis, t_event, active[:step], recs
         active[step] = act
         x = x_new
         if (k + 1) % save_every == 0:
-            store(rec, j, t_new, unpack(x, n, p.rbf_centres.shape[0]), out)
-            j += 1
-    return x, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, rec
+            store(rec, jj, t_new, unpack(x, n, p.rbf_centres.shape[0]), out)
+            jj += 1
+    return x, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, truncate(rec, jj)
+
+
+@njit(cache=True)
+def diagnose_step(t, x, x_new, dt, p, w, mon):
+    """Re-integrate a step that turned the state non-finite in ``SUBSTEPS`` sub-steps and
+    return (code, agent, axis, time) of what happened first."""
+    h = dt / SUBSTEPS
+    xs = x
+    for sub in range(SUBSTEPS):
+        t_sub = t + (sub + 1) * h
+        xs_new = rk4_step(t + sub * h, xs, h, p)
+        code, agent, axis, _, _ = observe(t_sub, xs_new, 0.0, p, w, mon)
+        if code == DIVERGED:
+            # At the funnel wall z1 = atanh(e1/m) is singular: a state this close to it that
+            # cannot be integrated further has left the funnel numerically.
+            _, _, _, _, last = observe(t + sub * h, xs, 0.0, p, w, mon)
+            i, j, margin = closest_to_funnel(last)
+            if margin < BOUNDARY_MARGIN:
+                return LEFT_FUNNEL, i, j, t_sub
+            return DIVERGED, agent, axis, t_sub
+        if code == LEFT_FUNNEL:
+            return code, agent, axis, t_sub
+        xs = xs_new
+    # The sub-steps went through: report the agent whose full step was non-finite.
+    bad = first_nonfinite_agent(unpack(x_new, p.offsets.shape[0], p.rbf_centres.shape[0]))
+    return DIVERGED, max(bad, 0), -1, t + dt
+
+
+@njit(cache=True)
+def keep_last(rec, jj, k, x, dt, save_every, p, w, mon):
+    """Record the last good state (step k) unless it was saved already, and truncate."""
+    if k % save_every != 0:
+        _, _, _, _, out = observe(k * dt, x, 0.0, p, w, mon)
+        store(rec, jj, k * dt, unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]), out)
+        jj += 1
+    return truncate(rec, jj)
 
 
 @njit(cache=True)

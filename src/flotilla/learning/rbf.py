@@ -3,8 +3,10 @@
     phi_j(nu) = exp(-|nu - c_j|^2 / (2 J)) / sqrt(2 pi J)
 
 The paper gives 147 nodes but no centres or width (``READING.md`` section 3). flotilla puts
-the centres on a regular grid (default 7 x 7 x 3 over u in [-2, 8] m/s, v in [-1, 1] m/s,
-r in [-1, 1] rad/s, J = 1), u-major order: node (iu, iv, ir) has index (iu*nv + iv)*nr + ir.
+the centres on a regular grid (default 7 x 7 x 3 over u in [-2, 8] m/s, v in [-2.5, 2.5] m/s,
+r in [-2, 2] rad/s, J = 1, chosen to cover the bundled scenario's velocity envelope after
+start-up; READING.md's narrower v, r in [-1, 1] left CNL outside the grid for 35 s and it
+left the funnel at 43 s), u-major order: node (iu, iv, ir) has index (iu*nv + iv)*nr + ir.
 """
 
 from __future__ import annotations

@@ -1,0 +1,176 @@
+"""Command-line interface: a thin shell over the library.
+
+Exit codes (``docs/cli.md``): 0 success; 2 invalid input (bad scenario, bad arguments);
+3 the run failed (a recorded failure event: left_funnel, entered_obstacle, vsp_stalled,
+diverged); 4 the results could not be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ScenarioError
+from .params import METHODS
+
+EXIT_OK, EXIT_INPUT, EXIT_FAILED, EXIT_OUTPUT = 0, 2, 3, 4
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and the documented exit code
+        self.print_usage(sys.stderr)
+        print(f"flotilla: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_INPUT)
+
+
+def _progress(quiet: bool, total: float, label: str):
+    """(callback, close) for a tqdm bar over simulated seconds, shown after 2 s of wall time."""
+    if quiet:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(total, 6), unit="s", desc=label, delay=2.0, file=sys.stderr,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
+                          "[{elapsed}<{remaining}]")
+
+    def update(t, _total):
+        bar.update(round(t, 6) - bar.n)
+
+    return update, bar.close
+
+
+def _load(name: str, duration: float | None = None):
+    from .scenario import load_scenario
+
+    scenario = load_scenario(name)
+    if duration is not None:
+        scenario = scenario.with_value("simulation.duration", duration)
+    return scenario
+
+
+def _run_one(scenario, method, out: Path, quiet: bool):
+    from .results import simulate
+
+    label = f"{scenario.name} {method or scenario.method}"
+    update, close = _progress(quiet, scenario["simulation"]["duration"], label)
+    try:
+        result = simulate(scenario, method=method, progress=update)
+    finally:
+        close()
+    result.save(out)
+    return result
+
+
+def cmd_check(args) -> int:
+    scenario = _load(args.scenario)
+    print(f"{scenario.source}: ok ({scenario.n_agents} agents, {len(scenario.obstacles)} "
+          f"obstacles, {scenario['simulation']['duration']:g} s at dt = "
+          f"{scenario['simulation']['dt']:g} s, method {scenario.method})")
+    return EXIT_OK
+
+
+def cmd_run(args) -> int:
+    scenario = _load(args.scenario, args.duration)
+    method = args.method or scenario.method
+    out = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{method}"
+    result = _run_one(scenario, method, out, args.quiet)
+    for w in result.metrics["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    if result.failure is not None:
+        print(f"flotilla: run failed: {result.failure.kind}: {result.failure.message} "
+              f"(results up to then in {out})", file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        print(f"{method}: completed in {result.metrics['wall_time_s']:.1f} s; results in {out}")
+    return EXIT_OK
+
+
+def metrics_table(results: dict) -> str:
+    """Plain-text table of the main metrics, one row per method."""
+    cols = ("method", "status", "min d(O_k) [m]", "min d(i,j) [m]", "IAE e1", "ITAE e1",
+            "IAE e_f", "ITAE e_f", "wall [s]")
+    rows = []
+    for method, m in results.items():
+        dmin = "/".join(f"{d:.2f}" if d is not None else "-"
+                        for d in m["min_distance_to_obstacle_centre"])
+        pair = m["min_inter_agent_distance"]
+        rows.append((method, m["status"] if m["failure"] is None
+                     else f"failed: {m['failure']['kind']} @ {m['failure']['time']:.1f} s",
+                     dmin, f"{pair:.2f}" if pair is not None else "-",
+                     f"{m['tracking_iae_mean']:.4g}", f"{m['tracking_itae_mean']:.4g}",
+                     f"{m['learning_iae_mean']:.4g}", f"{m['learning_itae_mean']:.4g}",
+                     f"{m['wall_time_s']:.1f}"))
+    widths = [max(len(c), *(len(r[k]) for r in rows)) for k, c in enumerate(cols)]
+    line = lambda r: "  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip()
+    return "\n".join([line(cols), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+def cmd_paper(args) -> int:
+    scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
+    out = Path(args.out)
+    results = {}
+    failed = False
+    for method in METHODS:
+        result = _run_one(scenario, method, out / method, args.quiet)
+        results[method] = result.metrics
+        failed |= result.failure is not None
+    print(f"{scenario.name} scenario, {scenario['simulation']['duration']:g} s, "
+          f"saddle remedy {scenario['planner']['saddle_remedy']!r}; means over "
+          f"{scenario.n_agents} agents; results in {out}/<method>/")
+    print(metrics_table(results))
+    return EXIT_FAILED if failed and args.strict else EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = _Parser(prog="flotilla", description="Finite-time formation control with obstacle "
+                     "avoidance for fleets of AUVs: run scenarios, reproduce the paper.")
+    parser.add_argument("--version", action="version", version=f"flotilla {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("run", help="run one scenario", description="Run one scenario and write "
+                       "metrics.json and result.nc into the output folder.")
+    p.add_argument("scenario", help="scenario TOML file or bundled name (e.g. paper)")
+    p.add_argument("--method", choices=METHODS, help="override simulation.method")
+    p.add_argument("--out", help="output folder (default results/NAME-METHOD)")
+    p.add_argument("--duration", type=float, help="override simulation.duration (s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("paper", help="reproduce the paper: CNL-FC, CNL and NNL",
+                       description="Run the bundled paper scenario for the three methods into "
+                       "OUT/CNL-FC, OUT/CNL and OUT/NNL and print the main metrics.")
+    p.add_argument("--out", default="results", help="output folder (default results)")
+    p.add_argument("--scenario", help="another scenario instead of the bundled paper one")
+    p.add_argument("--duration", type=float, help="override simulation.duration (s)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with code 3 if any method's run failed")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("check", help="validate a scenario without running it",
+                       description="Validate a scenario file; exit 0 if valid, 2 if not.")
+    p.add_argument("scenario", help="scenario TOML file or bundled name")
+    p.set_defaults(func=cmd_check)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "duration", None) is not None and not args.duration > 0:
+        print(f"flotilla: error: --duration = {args.duration}: must be > 0", file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"flotilla: invalid scenario: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        print(f"flotilla: cannot write results: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

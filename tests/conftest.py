@@ -1,0 +1,21 @@
+"""Shared fixtures: short runs of the bundled scenario, computed once per session."""
+
+import pytest
+
+import flotilla
+
+
+@pytest.fixture(scope="session")
+def paper():
+    return flotilla.load_scenario("paper")
+
+
+@pytest.fixture(scope="session")
+def short_paper(paper):
+    """The bundled scenario cut to 2 s (the compiled core is the same as for 500 s)."""
+    return paper.with_value("simulation.duration", 2.0)
+
+
+@pytest.fixture(scope="session")
+def short_result(short_paper):
+    return flotilla.simulate(short_paper)

@@ -16,9 +16,10 @@ from flotilla.control.funnel import (funnel, funnel_gain, tracking_error, transf
                                      wrap_angle)
 from flotilla.formation.potential import agent_repulsion, obstacle_repulsion, potential
 from flotilla.formation.reference import slots
-from flotilla.formation.virtual_structure import heading_rate, vsp_input
 from flotilla.integrate import rk4
 from flotilla.learning.rbf import features, grid_centres
+from flotilla.simulate import initial_state, rk4_step
+from flotilla.state import unpack
 from flotilla.vehicles.auv3dof import (PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS,
                                        coriolis, dynamics)
 
@@ -79,7 +80,9 @@ def test_kinetic_energy_is_dissipated_without_control():
     RK4 at dt = 0.01 s: the energy drop per step, dt nu^T D nu >= dt d_min |nu|^2, dwarfs
     the local RK4 error O(dt^5), so the discrete energy must decrease at every step. Allowed
     slack per step: 1e-14 E_0 (round-off of the energy sum). Without damping the energy is
-    a first integral (C skew): RK4 keeps it to its global error O(dt^4), here < 1e-8 relative.
+    a first integral (C skew; with m11 = m22, r is constant and (u, v) rotates at rate r):
+    RK4 keeps it to its global error ~ n (r dt)^5 / 120, measured 1e-12 relative over
+    1000 steps; allowed 1e-10.
     """
     rng = np.random.default_rng(1)
     p = (MASS, D_LIN, D_QUAD)
@@ -92,7 +95,7 @@ def test_kinetic_energy_is_dissipated_without_control():
     for _ in range(5):
         nu0 = rng.normal(0.0, 2.0, 3)
         e = _energy_path(nu0, 0.01, 1000, (MASS, zero, zero))
-        np.testing.assert_allclose(e, e[0], rtol=1e-8)
+        np.testing.assert_allclose(e, e[0], rtol=1e-10)
 
 
 # ---------------------------------------------------------------------------
@@ -125,9 +128,9 @@ def _integrate(step, x0, p, horizon, n):
 
 
 def test_rk4_is_fourth_order():
-    """Global error ~ C dt^4: halving dt divides it by 2^4 = 16. With errors between ~1e-5
-    and ~1e-9 (far above round-off ~1e-15), the ratios must lie within 16 +- 1 (the O(dt^5)
-    term shifts them by a few per cent at these steps)."""
+    """Global error ~ C dt^4: halving dt divides it by 2^4 = 16. With errors between ~1e-3
+    and ~1e-11 (far above round-off ~1e-15), the ratios must lie within 16 +- 1 (the O(dt^5)
+    term shifts them by a few per cent at these steps; measured 15.8-16.4)."""
     a, w, horizon = 0.3, 2.0, 3.0
     x0 = np.array([1.0, 0.5])
     c, s = math.cos(w * horizon), math.sin(w * horizon)
@@ -137,10 +140,10 @@ def test_rk4_is_fourth_order():
     ratios = [errs[i] / errs[i + 1] for i in range(3)]
     assert all(15.0 < r < 17.0 for r in ratios), ratios
 
-    x0 = np.array([2.0])
+    x0 = np.array([1.0])
     exact = x0 / (1.0 + x0 * horizon)
     errs = [abs(_integrate(_riccati_step, x0, (0.0, 0.0), horizon, n) - exact)[0]
-            for n in (15, 30, 60, 120)]
+            for n in (30, 60, 120, 240)]
     ratios = [errs[i] / errs[i + 1] for i in range(3)]
     assert all(15.0 < r < 17.0 for r in ratios), ratios
 
@@ -149,35 +152,32 @@ def test_rk4_is_fourth_order():
 # Virtual structure (eqs. 17, 42-44)
 # ---------------------------------------------------------------------------
 
-@njit
-def _vsp_rhs(t, x, p):
-    """The VSP subsystem alone: x = [q (N,2), p (N,2), psi_d (N)] flattened."""
-    n = p.offsets.shape[0]
-    q = x[:2 * n].reshape((n, 2))
-    v = x[2 * n:4 * n].reshape((n, 2))
-    q_slot, p_slot = slots(t, p.ref_position, p.ref_velocity, p.ref_heading, p.offsets)
-    tau = vsp_input(q, v, q_slot, p_slot, p.obstacles, p.c1, p.c2, p.k_rep, p.r_safe,
-                    p.saddle_remedy, p.saddle_gain, p.saddle_angle)
-    out = np.empty_like(x)
-    out[:2 * n] = v.ravel()
-    out[2 * n:4 * n] = tau.ravel()
-    out[4 * n:] = heading_rate(v, tau)
-    return out
-
-
-_vsp_step = rk4(_vsp_rhs)
+def _propagator_closed_form(c1, c2, t):
+    """exp(A t), A = [[0, 1], [-c1, -c2]], for distinct real roots l1, l2 of
+    s^2 + c2 s + c1 (overdamped: the paper's gains give c2^2 = 0.25 > 4 c1 = 0.2).
+    Sylvester: exp(A t) = ((e1 - e2) A + (l1 e2 - l2 e1) I) / (l1 - l2)."""
+    disc = math.sqrt(c2 * c2 - 4.0 * c1)
+    l1, l2 = (-c2 + disc) / 2.0, (-c2 - disc) / 2.0
+    e1, e2 = math.exp(l1 * t), math.exp(l2 * t)
+    a = np.array([[0.0, 1.0], [-c1, -c2]])
+    return ((e1 - e2) * a + (l1 * e2 - l2 * e1) * np.eye(2)) / (l1 - l2)
 
 
 def _propagator(c1, c2, t):
     """exp(A t) for A = [[0, 1], [-c1, -c2]] (eq. 17: e'' + c2 e' + c1 e = 0)."""
-    a = np.array([[0.0, 1.0], [-c1, -c2]])
     if expm is not None:
-        return expm(a * t)
-    # distinct real roots l1, l2 (overdamped for the paper's gains, c2^2 > 4 c1)
-    disc = math.sqrt(c2 * c2 - 4.0 * c1)
-    l1, l2 = (-c2 + disc) / 2.0, (-c2 - disc) / 2.0
-    e1, e2 = math.exp(l1 * t), math.exp(l2 * t)
-    return ((e1 - e2) / (l1 - l2)) * a + ((l1 * e2 - l2 * e1) / (l1 - l2)) * np.eye(2)
+        return expm(np.array([[0.0, 1.0], [-c1, -c2]]) * t)
+    return _propagator_closed_form(c1, c2, t)
+
+
+@pytest.mark.skipif(expm is None, reason="scipy not installed")
+def test_closed_form_propagator_matches_expm():
+    """The fallback closed form and scipy's expm agree (1e-13: a few ulps of O(1) entries
+    amplified by 1/(l1 - l2) ~ 4.5)."""
+    for t in (0.0, 0.3, 5.0, 40.0):
+        np.testing.assert_allclose(_propagator_closed_form(0.05, 0.5, t),
+                                   expm(np.array([[0.0, 1.0], [-0.05, -0.5]]) * t),
+                                   rtol=1e-13, atol=1e-13)
 
 
 def test_vsp_subsystem_matches_closed_form():
@@ -185,42 +185,55 @@ def test_vsp_subsystem_matches_closed_form():
     e = q - q_ri (p_ri constant), solved exactly by exp(A t). psi_d, integrated from its
     exact rate, must equal the continuous atan2(p_y, p_x) of that solution.
 
+    Integrated with the closed loop's own compiled RK4 step (flotilla.simulate.rk4_step), so
+    this checks the assembled planner: the VSP states depend on the VSP states only, the
+    vehicles (started at their VSPs) ride along. Ten agents on the paper's offsets, with a
+    rotated formation (psi_r = 0.3) and a slot velocity off the x axis.
+
     Tolerance: RK4's global error for eigenvalues |l| <= 0.37 1/s at dt = 0.01 s is about
-    T |l|^5 dt^4 / 120 |z0| ~ 1e-11 over T = 20 s; round-off over 2000 steps of ~100 m
-    positions adds ~1e-11. Allowed: 1e-9 (m, m/s, rad).
+    T |l|^5 dt^4 / 120 |z0| ~ 1e-13 over T = 20 s; round-off over 2000 steps on ~200 m
+    positions adds up to ~1e-11 (measured: 6e-13 m, 5e-14 m/s). Allowed: 1e-9 (m, m/s, rad).
     """
-    p0, _ = flotilla.load_scenario("paper").params()
+    sc = flotilla.load_scenario("paper")
+    p0, _ = sc.params()
     p = p0._replace(obstacles=np.zeros((0, 3)), ref_heading=0.3,
                     ref_velocity=np.array([0.9, 0.4]))
-    n = p.offsets.shape[0]
+    n, n_rbf = p.offsets.shape[0], p.rbf_centres.shape[0]
     rng = np.random.default_rng(2)
     q_slot0, p_slot = slots(0.0, p.ref_position, p.ref_velocity, p.ref_heading, p.offsets)
     e0 = rng.uniform(-3.0, 3.0, (n, 2))
     de0 = rng.uniform(-0.3, 0.3, (n, 2))
-    v0 = p_slot + de0
-    x = np.concatenate([(q_slot0 + e0).ravel(), v0.ravel(), np.arctan2(v0[:, 1], v0[:, 0])])
+    q0, v0 = q_slot0 + e0, p_slot + de0
+    pose0 = np.column_stack([q0, np.arctan2(v0[:, 1], v0[:, 0])])
+    x = initial_state(p, pose0, np.zeros((n, 3)), q0, v0)
 
     dt, n_steps, every = 0.01, 2000, 100
+    # Dense exact headings for the unwrap: Phi(k dt) = Phi(dt)^k (2000 products of 2x2
+    # matrices, round-off ~1e-13); the comparisons below use exp(A t) itself.
+    step_phi = _propagator(p.c1, p.c2, dt)
+    phi_k = np.eye(2)
     psi_exact_path = []
     for k in range(n_steps + 1):
         t = k * dt
-        # closed form at t
-        phi = _propagator(p.c1, p.c2, t)
-        e = phi[0, 0] * e0 + phi[0, 1] * de0
-        de = phi[1, 0] * e0 + phi[1, 1] * de0
-        q_slot, _ = slots(t, p.ref_position, p.ref_velocity, p.ref_heading, p.offsets)
-        q_ex, v_ex = q_slot + e, p_slot + de
-        psi_exact_path.append(np.arctan2(v_ex[:, 1], v_ex[:, 0]))
+        v_dense = p_slot + phi_k[1, 0] * e0 + phi_k[1, 1] * de0
+        psi_exact_path.append(np.arctan2(v_dense[:, 1], v_dense[:, 0]))
+        phi_k = phi_k @ step_phi
         if k % every == 0:
+            phi = _propagator(p.c1, p.c2, t)  # closed form at t
+            e = phi[0, 0] * e0 + phi[0, 1] * de0
+            de = phi[1, 0] * e0 + phi[1, 1] * de0
+            q_slot, _ = slots(t, p.ref_position, p.ref_velocity, p.ref_heading, p.offsets)
+            q_ex, v_ex = q_slot + e, p_slot + de
             d = np.linalg.norm(q_ex[:, None] - q_ex[None], axis=-1) + np.eye(n) * 1e9
             assert d.min() > 2.0 * p.r_safe  # precondition: agent repulsion stays off
             assert np.linalg.norm(v_ex, axis=1).min() > 0.3  # psi_d well defined
             psi_ex = np.unwrap(np.array(psi_exact_path), axis=0)[-1]
-            np.testing.assert_allclose(x[:2 * n].reshape(n, 2), q_ex, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(x[2 * n:4 * n].reshape(n, 2), v_ex, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(x[4 * n:], psi_ex, rtol=0, atol=1e-9)
+            s = unpack(x, n, n_rbf)
+            np.testing.assert_allclose(s.vsp_position, q_ex, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(s.vsp_velocity, v_ex, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(s.psi_d, psi_ex, rtol=0, atol=1e-9)
         if k < n_steps:
-            x = _vsp_step(t, x, dt, p)
+            x = rk4_step(t, x, dt, p)
     # the VSPs did converge to their slots (the test is not trivial)
     assert np.abs(e).max() < 0.15 * np.abs(e0).max()
 
@@ -320,24 +333,40 @@ def _rotate(v, angle):
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
+def _ramp(c, angle):
+    """The remedy's weight ramp (formation.potential docstring)."""
+    return min(max((c - math.cos(angle)) / (1.0 - math.cos(angle)), 0.0), 1.0)
+
+
 def test_saddle_remedy_is_off_outside_the_cone():
-    """Remedy 1 == remedy 0 bit for bit when the attraction is more than saddle_angle away
-    from -n_ik (w = 0), for VSPs inside and beyond the potential's range."""
+    """Remedy 1 == remedy 0 bit for bit wherever w = 0: the attraction more than
+    saddle_angle away from -n_ik, or the VSP off the upstream face (n_ik more than
+    saddle_angle away from -u, u the slot's direction of motion), or beyond R_s."""
     rng = np.random.default_rng(5)
     angle = 0.2
-    q = np.vstack([_points_near_obstacles(rng, 40), _points_near_obstacles(rng, 10, (5.5, 20))])
+    q = np.vstack([_points_near_obstacles(rng, 60), _points_near_obstacles(rng, 10, (5.5, 20))])
+    p_slot = rng.normal(0.0, 1.0, q.shape)
     att = np.empty_like(q)
     for i in range(q.shape[0]):
         dist = np.linalg.norm(q[i] - OBSTACLES[:, :2], axis=1) - OBSTACLES[:, 2]
         k = int(np.argmin(dist))
         n_hat = (q[i] - OBSTACLES[k, :2]) / np.linalg.norm(q[i] - OBSTACLES[k, :2])
-        beta = rng.choice([-1.0, 1.0]) * rng.uniform(angle * 1.01, math.pi)
+        u = p_slot[i] / np.linalg.norm(p_slot[i])
+        if i % 2 == 0:  # attraction outside the cone, VSP anywhere (also on the face)
+            if i % 4 == 0:
+                u = -n_hat
+                p_slot[i] = rng.uniform(0.5, 2.0) * u
+            beta = rng.choice([-1.0, 1.0]) * rng.uniform(angle * 1.01, math.pi)
+        else:  # pulled straight at the centre, but off the upstream face
+            off = rng.choice([-1.0, 1.0]) * rng.uniform(angle * 1.01, math.pi)
+            p_slot[i] = rng.uniform(0.5, 2.0) * _rotate(-n_hat, off)
+            beta = 0.0
         att[i] = rng.uniform(0.1, 3.0) * _rotate(-n_hat, beta)
     q_slot = q + rng.normal(0.0, 30.0, q.shape)
-    p_slot = rng.normal(0.0, 1.0, q.shape)
     a = _repulsion(q, att, 0, 1.0, angle, q_slot, p_slot)
     b = _repulsion(q, att, 1, 1.0, angle, q_slot, p_slot)
     np.testing.assert_array_equal(a, b)
+    assert np.count_nonzero(np.any(a != 0.0, axis=1)) == 60  # the repulsion did act
     # downstream face of O1 with the attraction along the flow: the paper's geometry
     q2 = np.array([[543.0, 150.0]])
     att2 = np.array([[0.5, 0.0]])
@@ -346,13 +375,14 @@ def test_saddle_remedy_is_off_outside_the_cone():
 
 @pytest.mark.parametrize("slot_y,vsp_y,side", [(151.0, 150.0, 1.0), (149.0, 150.0, -1.0),
                                                (150.0, 150.5, 1.0), (150.0, 149.5, -1.0),
-                                               (150.0, 150.0, 1.0)])
+                                               (150.0, 150.0, 1.0), (165.0, 147.0, 1.0)])
 def test_saddle_remedy_on_the_saddle(slot_y, vsp_y, side):
-    """VSP on O1's upstream face, attraction exactly -n (the saddle, w = 1), or tilted by
-    beta inside the cone: the remedy adds saddle_gain * w * |s_radial| along the tangent,
-    w = (cos beta - cos theta)/(1 - cos theta), turning to the side of the centre line where
-    the slot lies (slot on the line: the VSP's side; both on it: the left, +90 deg, side).
-    Tolerance: a handful of ulps in the norms and dot products, 1e-12 relative.
+    """VSP on O1's upstream face, slot moving along +x, attraction exactly -n (the saddle) or
+    tilted by beta inside the cone: the remedy adds saddle_gain * w * |s_radial| along the
+    tangent, w = ramp(-(a.n)/|a|) ramp(-(u.n)) (1 on the exact saddle), turning to the side
+    of the centre line where the slot lies (slot on the line: the VSP's side; both on it:
+    the left, +90 deg, side). Tolerance: a handful of ulps in the norms and dot products,
+    1e-12 relative (the ramp's 1/(1 - cos(angle)) ~ 32 amplifies ulps in the cosines).
     """
     gain, angle = 0.7, 0.25
     centre, radius = OBSTACLES[0, :2], OBSTACLES[0, 2]
@@ -364,17 +394,19 @@ def test_saddle_remedy_on_the_saddle(slot_y, vsp_y, side):
     radial = 0.5 * K_REP / d ** 2
     q_slot = np.array([[620.0, slot_y]])
     p_slot = np.array([[1.0, 0.0]])
+    face = _ramp(-n_hat[0] * 1.0, angle)  # -(u . n) with u = [1, 0]
+    assert (face == 1.0) == (vsp_y == 150.0) and face > 0.9
     for beta in (0.0, 0.1, -0.2, 0.24):
         att = (1.3 * _rotate(-n_hat, beta))[None]
         s0 = _repulsion(q, att, 0, gain, angle, q_slot, p_slot)
         s1 = _repulsion(q, att, 1, gain, angle, q_slot, p_slot)
         np.testing.assert_allclose(s0[0], radial * n_hat, rtol=1e-12)
         extra = s1[0] - s0[0]
-        w = 1.0 if beta == 0.0 else (math.cos(beta) - math.cos(angle)) / (1.0 - math.cos(angle))
+        w = (1.0 if beta == 0.0 else _ramp(math.cos(beta), angle)) * face
         assert 0.0 < w <= 1.0
         assert abs(extra @ n_hat) <= 1e-12 * np.linalg.norm(extra)  # tangential
         np.testing.assert_allclose(np.linalg.norm(extra), gain * w * radial, rtol=1e-12)
-        # tangent t = side * perp(n) up to the orientation that points to the chosen side
+        # t_hat = +-perp(n), oriented to the chosen side of the centre line
         tangent = np.array([-n_hat[1], n_hat[0]])
         tangent *= math.copysign(1.0, tangent[1] * side)
         np.testing.assert_allclose(extra, gain * w * radial * tangent, rtol=1e-12, atol=1e-15)

@@ -5,8 +5,9 @@ eqs. 41-54 with the errata of READING.md) from separate code. They are compared
 
 * pointwise, at random states built to exercise every branch of the planner and controller
   (agent repulsion on, obstacle repulsion on with the saddle remedy active (0 < w <= 1) and
-  inactive, tracking errors inside the funnel, random weights, the three methods, the bundled
-  10-AUV scenario and small 3-AUV fleets with a rotated formation and a coarse RBF grid);
+  inactive (attraction outside the cone, or VSP off the upstream face), tracking errors
+  inside the funnel, random weights, the three methods, the bundled 10-AUV scenario and
+  small 3-AUV fleets with a rotated formation and a coarse RBF grid);
 * over a short closed-loop RK4 integration from the bundled scenario's initial state.
 
 Tolerance of the pointwise comparison (``RTOL`` below): both sides evaluate the same formulas
@@ -113,10 +114,12 @@ def random_state(p, t, rng):
     """A flat state vector at time t that exercises every branch (see module docstring).
 
     * VSPs near their slots; agent 1 is put 1..4.5 m from agent 0 (agent repulsion on).
-    * Agent 2 is put 0.5..4.5 m outside a random obstacle *on its upstream face*, with its
-      velocity chosen so that the attraction points within 0.8 saddle_angle of -n_ik (the
-      remedy's cone, 0 < w <= 1); if N > 3, agent 3 is put in the same band of an obstacle
-      with the attraction pointing well outside the cone (w = 0, printed law only).
+    * Agent 2 is put 0.5..4.5 m outside a random obstacle *on its upstream face* (n_ik within
+      0.8 saddle_angle of minus the slot velocity), with its velocity chosen so that the
+      attraction points within 0.8 saddle_angle of -n_ik: the remedy's cone, 0 < w <= 1.
+      If N > 4, agents 3 and 4 are put in the same band of an obstacle with w = 0, printed law
+      only: agent 3 on the upstream face with the attraction well outside the cone, agent 4
+      pulled at the centre but off the upstream face.
     * The AUVs are inside the funnel: |e1| < m/2 per axis (heading error < min(m/2, 2.5) rad),
       and pose / psi_d carry random multiples of 2 pi (wrap of the heading error).
     * nu, nu_e, nu_g, nu_hat, W and the integrals random.
@@ -135,26 +138,32 @@ def random_state(p, t, rng):
 
     obstacles = np.asarray(p.obstacles)
 
-    def near_obstacle(i, in_cone):
+    def near_obstacle(i, face_in, att_in):
+        """Put VSP i 0.5..4.5 m outside a random obstacle. The remedy acts (w > 0) only if
+        n_ik is within saddle_angle of -u (u = p_slot/|p_slot|, the upstream face) *and* the
+        attraction is within saddle_angle of -n_ik; each condition is met (offset <= 0.8
+        saddle_angle, so 0 < w <= 1) or missed (offset >= saddle_angle + 0.2, so w = 0)."""
         k = rng.integers(len(obstacles))
         centre, radius = obstacles[k, :2], obstacles[k, 2]
-        # upstream face: n roughly against the slot velocity
         flow = p_slot[i] / np.linalg.norm(p_slot[i])
-        ang = np.arctan2(-flow[1], -flow[0]) + rng.uniform(-0.6, 0.6)
-        n_hat = _unit(ang)
+        if face_in:
+            off = rng.uniform(-0.8, 0.8) * p.saddle_angle
+        else:
+            off = rng.choice([-1.0, 1.0]) * rng.uniform(p.saddle_angle + 0.2, np.pi)
+        n_hat = _unit(np.arctan2(-flow[1], -flow[0]) + off)
         q[i] = centre + (radius + rng.uniform(0.5, 4.5)) * n_hat
-        if in_cone:
+        if att_in:
             beta = rng.uniform(-0.8, 0.8) * p.saddle_angle
         else:
             beta = rng.choice([-1.0, 1.0]) * rng.uniform(p.saddle_angle + 0.2, np.pi)
-        a_dir = _unit(np.arctan2(-n_hat[1], -n_hat[0]) + beta)
-        a = rng.uniform(0.2, 2.0) * a_dir
+        a = rng.uniform(0.2, 2.0) * _unit(np.arctan2(-n_hat[1], -n_hat[0]) + beta)
         # attraction a = c1 (q_slot - q) + c2 (p_slot - v)  =>  v
         v[i] = p_slot[i] - (a - p.c1 * (q_slot[i] - q[i])) / p.c2
 
-    near_obstacle(2, in_cone=True)
-    if n > 3:
-        near_obstacle(3, in_cone=False)
+    near_obstacle(2, face_in=True, att_in=True)
+    if n > 4:
+        near_obstacle(3, face_in=True, att_in=False)
+        near_obstacle(4, face_in=False, att_in=True)
 
     m = twin.funnel(t, p)[0]
     psi_d = np.arctan2(v[:, 1], v[:, 0]) + 2.0 * np.pi * rng.integers(-2, 3, n)
@@ -194,7 +203,7 @@ def branches(t, s, p):
     return {
         "agent_repulsion": bool(np.any(d_pair <= p.r_safe)),
         "obstacle_in_cone": bool(np.any(active & (w > 0.0) & (w <= 1.0 + 1e-15))),
-        "obstacle_off_cone": bool(np.any(active & (w == 0.0))),
+        "obstacle_off_cone": int(np.sum(active & (w == 0.0))),
     }
 
 
@@ -227,7 +236,9 @@ def _close(a, b, what):
 # Pointwise comparison
 # ---------------------------------------------------------------------------
 
-CASES = [("paper", None, 8, (0.0, 60.0)),
+# Paper: t up to 320 s covers the wide funnel at start-up and the narrow one later, and the
+# times when the slots pass O2/O3 (t ~ 70-130 s) and O1 (t ~ 240-320 s).
+CASES = [("paper", None, 8, (0.0, 320.0)),
          ("small-remedy", SMALL_FLEET, 6, (0.0, 20.0)),
          ("small-printed", SMALL_FLEET_PRINTED, 6, (0.0, 20.0))]
 
@@ -248,8 +259,8 @@ def test_closed_loop_matches_twin(name, text, n_states, t_range, method):
         compare_rhs(t, x, p, f"{name}/{method} state {j} t={t:.3f}")
     assert seen["agent_repulsion"] == n_states
     assert seen["obstacle_in_cone"] == n_states
-    if p.offsets.shape[0] > 3:
-        assert seen["obstacle_off_cone"] == n_states
+    if p.offsets.shape[0] > 4:  # agents 3 and 4 (both ways of missing the cone)
+        assert seen["obstacle_off_cone"] >= 2 * n_states
 
 
 def test_method_switches_act():
@@ -289,12 +300,12 @@ def test_short_closed_loop_run_matches_twin():
     Levant differentiator runs with ka = 100 through sqrt|nu_e - nu_c|, whose slope is
     unbounded at each zero crossing, and the finite-time terms |x|^0.6 likewise. Round-off
     grows accordingly: measured, the largest difference after 200 steps is ~1e-13 of the
-    field's scale (in nu_g, whose scale ~2e-4 is tiny against the O(1)-O(10) rates that feed
-    it; ~5e-14 in nu, nu_e, nu_hat; the VSP states agree bit for bit because the planner does
-    not see the vehicles). We allow ``rtol = 1e-10`` with an absolute floor of 1e-10 times
-    each field's largest magnitude: three orders of magnitude above the measured round-off
-    growth, and still many orders below the effect of any formula difference (which changes
-    the state by O(dt) = 1e-2 relative per step).
+    field's scale or less (in nu_g, whose scale ~2e-4 is tiny against the O(1)-O(10) rates
+    that feed it, and in W; ~1e-15 in nu, nu_e, nu_hat; the VSP states agree bit for bit
+    because the planner does not see the vehicles). We allow ``rtol = 1e-10`` with an
+    absolute floor of 1e-10 times each field's largest magnitude: three orders of magnitude
+    above the measured round-off growth, and still many orders below the effect of any
+    formula difference (which changes the state by O(dt) = 1e-2 relative per step).
     """
     sc = flotilla.load_scenario("paper")
     p, _ = sc.params()

@@ -11,8 +11,7 @@ import pytest
 
 import flotilla
 from flotilla import FlotillaError, ScenarioError
-from flotilla.scenario import (PAPER_OBSTACLES, PAPER_OFFSETS, SCHEMA, from_dict,
-                               random_initial_poses)
+from flotilla.scenario import PAPER_OFFSETS, SCHEMA, from_dict, random_initial_poses
 
 SECTIONS = ("simulation, reference, formation, initial, vehicle, planner, funnel, controller, "
             "differentiator, learning, rbf, obstacle")

@@ -171,7 +171,8 @@ def saddle_tangent(q, q_ri, p_ri, a, n, active, p):
     """Tangential saddle remedy per (agent, obstacle); NOT in the paper.
 
     Departure from eq. 46 documented in READING.md 2: on the upstream face
-    (attraction a pointing at the centre within saddle_angle) add
+    (attraction a pointing at the centre within saddle_angle, and the normal n
+    within saddle_angle of minus the flow direction) add
     saddle_gain * w * |F_r| * t_hat, t_hat tangent to the disc and turned
     toward the side of the flow on which the slot lies.  This returns the
     unit-scaled part w * t_hat (N,K,2); the caller multiplies by gain*|F_r|.
@@ -192,6 +193,9 @@ def saddle_tangent(q, q_ri, p_ri, a, n, active, p):
                       p_ri / np.where(pr_norm > 0, pr_norm, 1.0),
                       a / a_safe)                                 # (N,2)
     u_flow = np.broadcast_to(u_flow[:, None, :], n.shape)
+    # upstream face only: n within saddle_angle of -u_flow
+    cos_f = -np.sum(u_flow * n, axis=-1)
+    w = w * np.clip((cos_f - cos_on) / (1.0 - cos_on), 0.0, 1.0)
 
     # side of the flow line through O_k: slot first, then VSP, then +1
     side_slot = cross2(u_flow, q_ri[:, None, :] - centre)

@@ -51,6 +51,13 @@ so an empty file is the paper's scenario, with initial poses drawn from `initial
 bundled `src/flotilla/scenarios/paper.toml` spells the paper's values out, with one fixed
 draw of initial poses.
 
+Where the paper leaves a value open (`../shared/paper/READING.md`, section 5, "Not stated"),
+the default is a choice made here, listed in the tables like any other: the horizon
+`simulation.duration` (the obstacle windows end near 380 s), the RK4 step `simulation.dt`,
+the sampling and monitoring keys (`save_interval`, `transient`, `settle_band`, the stall
+detector), the RBF grid `[rbf]` (the paper gives only its 147 neurons), the saddle remedy
+`planner.saddle_*` (not in the paper, see below) and the initial state `[initial]`.
+
 Validation happens before any run. Each problem raises `flotilla.ScenarioError` with one line
 
     FILE: KEY = VALUE: ALLOWED
@@ -89,8 +96,8 @@ no obstacles. Giving any `[[obstacle]]` replaces the paper's list; it does not a
 `initial.pose` holds one row `[x, y, psi]` per agent, in the order of `formation.offsets`.
 When it is absent the poses are drawn by `flotilla.scenario.random_initial_poses` with
 `initial.seed` and `initial.spread`: positions uniform in the square of half-width `spread`
-centred on `reference.position` + the mean of `formation.offsets` (the slots' centroid at
-t = 0 when `reference.heading` = 0), headings uniform in [-pi, pi), rejecting any draw
+centred on the slots' centroid at t = 0, `reference.position` + R2(`reference.heading`)
+times the mean of `formation.offsets`, headings uniform in [-pi, pi), rejecting any draw
 closer than 2 `planner.safety_radius` to an AUV already placed or to an obstacle's boundary.
 `numpy.random.default_rng(seed)` is the only source of randomness, so the same seed always
 gives the same poses. The paper draws its poses at random and does not print them; the

@@ -327,14 +327,18 @@ class Scenario:
 
 
 def random_initial_poses(offsets, ref_position, seed: int, spread: float, min_separation: float,
-                         obstacles=(), max_tries: int = 100_000) -> np.ndarray:
+                         obstacles=(), max_tries: int = 100_000,
+                         heading: float = 0.0) -> np.ndarray:
     """Draw initial poses: positions uniform in a square of half-width ``spread`` around the
     centroid of the slots at t = 0, headings uniform in [-pi, pi); rejection keeps every pair
     at least ``min_separation`` apart and every AUV outside the obstacles' safety zones.
     ``numpy.random.default_rng(seed)`` is the only source of randomness."""
     offsets = np.asarray(offsets, float)
     rng = np.random.default_rng(seed)
-    centre = np.asarray(ref_position, float) + offsets.mean(axis=0)
+    c, sn = math.cos(heading), math.sin(heading)
+    mean = offsets.mean(axis=0)
+    centre = np.asarray(ref_position, float) + np.array([c * mean[0] - sn * mean[1],
+                                                         sn * mean[0] + c * mean[1]])
     out = np.empty((len(offsets), 3))
     placed = 0
     for _ in range(max_tries):
@@ -434,7 +438,8 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
     if ini["pose"] is None:
         try:
             ini["pose"] = random_initial_poses(offsets, v["reference"]["position"], ini["seed"],
-                                               ini["spread"], 2.0 * r_safe, obstacles).tolist()
+                                               ini["spread"], 2.0 * r_safe, obstacles,
+                                               heading=v["reference"]["heading"]).tolist()
         except ScenarioError as exc:  # name this scenario's file, not "<scenario>"
             ck.fail(exc.key, exc.value, exc.allowed)
     pose = np.array(ini["pose"], float)

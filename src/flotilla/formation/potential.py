@@ -17,10 +17,13 @@ Saddle remedy (a departure from the paper, ``../shared/paper/READING.md`` sectio
 LIMITATION"): a pure gradient field around a disc has a saddle on the upstream face where the
 repulsion is exactly anti-parallel to the attraction; a VSP whose slot runs through the disc
 centre stalls there. The remedy adds a tangential (non-gradient) component, in the spirit of
-the vortex fields of De Luca & Oriolo (1994), that is *zero unless* the angle between the
-attraction a_i = c1 (q_ri - q_i) + c2 (p_ri - p_i) and -n_ik is below ``saddle_angle``::
+the vortex fields of De Luca & Oriolo (1994), that is *zero unless* the VSP is on the
+obstacle's upstream face and pulled at its centre: both the attraction
+a_i = c1 (q_ri - q_i) + c2 (p_ri - p_i) and the flow direction u = p_ri/|p_ri| must lie
+within ``saddle_angle`` of -n_ik::
 
-    cos_t = -(a . n)/|a|,  w = clip((cos_t - cos(saddle_angle)) / (1 - cos(saddle_angle)), 0, 1)
+    ramp(c) = clip((c - cos(saddle_angle)) / (1 - cos(saddle_angle)), 0, 1)
+    w = ramp(-(a . n)/|a|) * ramp(-(u . n))
     s_ik += saddle_gain * w * |s_ik,radial| * t_hat
 
 t_hat is the unit tangent of the disc (orthogonal to n) that points to the side of the
@@ -91,6 +94,10 @@ def saddle_tangent(q_i, q_slot, p_slot, attraction, n, centre, radius, saddle_an
         return 0.0, t_hat
     p_norm = np.sqrt(p_slot[0] ** 2 + p_slot[1] ** 2)
     u = p_slot / p_norm if p_norm > 1e-12 else attraction / a_norm
+    cos_f = -(u[0] * n[0] + u[1] * n[1])  # upstream face: n close to -u
+    w *= min(max((cos_f - cos_on) / (1.0 - cos_on), 0.0), 1.0)
+    if w == 0.0:
+        return 0.0, t_hat
     tol = 1e-9 * radius
     side = _sign_side(u, q_slot - centre, tol)
     if side == 0.0:

@@ -59,6 +59,8 @@ def _run_one(scenario, method, out: Path, quiet: bool):
     finally:
         close()
     result.save(out)
+    for w in result.metrics["warnings"]:
+        print(f"warning: {label}: {w}", file=sys.stderr)
     return result
 
 
@@ -75,8 +77,6 @@ def cmd_run(args) -> int:
     method = args.method or scenario.method
     out = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{method}"
     result = _run_one(scenario, method, out, args.quiet)
-    for w in result.metrics["warnings"]:
-        print(f"warning: {w}", file=sys.stderr)
     if result.failure is not None:
         print(f"flotilla: run failed: {result.failure.kind}: {result.failure.message} "
               f"(results up to then in {out})", file=sys.stderr)

@@ -19,6 +19,7 @@ from .formation.reference import slots
 from .formation.virtual_structure import heading_rate, vsp_input
 from .learning.composite import spem, weight_law
 from .learning.rbf import features
+from .linalg import tmatvec
 from .state import State, empty_state, unpack
 from .vehicles.auv3dof import dynamics, kinematics, uncertainty
 
@@ -81,7 +82,7 @@ def closed_loop(t, s, p):
         e2 = nu - nu_c
         phi = features(nu, p.rbf_centres, p.rbf_width)  # eq. 7
         w = s.weights[i]
-        f_hat = w.T @ phi
+        f_hat = tmatvec(w, phi)
         mu = control_law(p.mass, f_hat, nu_f, psi, h, z1, e2, p.k2, p.kc2, p.kr)  # eq. 50
         chi = nu - s.nu_hat[i]  # eq. 52
         f_true = uncertainty(nu, p.mass, p.damp_lin, p.damp_quad)

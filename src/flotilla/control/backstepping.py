@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..linalg import tmatvec
 from ..vehicles.auv3dof import rotation
 
 
@@ -31,10 +32,10 @@ def sig(x, a):
 def virtual_control(psi, eta_d_dot, e1, z1, h, m, m_dot, k1, kc1, kr):
     """nu_c of eq. 49 (body frame, m/s and rad/s)."""
     earth = eta_d_dot + (m_dot / m) * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h
-    return rotation(psi).T @ earth
+    return tmatvec(rotation(psi), earth)
 
 
 @njit(cache=True)
 def control_law(mass, f_estimate, nu_f, psi, h, z1, e2, k2, kc2, kr):
     """mu of eq. 50 (N, N, N m); ``f_estimate`` = W^T phi(nu), ``nu_f`` estimates nu_c_dot."""
-    return mass * (-f_estimate + nu_f - rotation(psi).T @ (h * z1) - k2 * e2 - kc2 * sig(e2, kr))
+    return mass * (-f_estimate + nu_f - tmatvec(rotation(psi), h * z1) - k2 * e2 - kc2 * sig(e2, kr))

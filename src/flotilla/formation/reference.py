@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..linalg import matvec
+
 
 @njit(cache=True)
 def rotation2(angle):
@@ -40,6 +42,6 @@ def slots(t, ref_position, ref_velocity, ref_heading, offsets):
     q = np.empty((n, 2))
     p = np.empty((n, 2))
     for i in range(n):
-        q[i] = q_ref + rot @ offsets[i]
+        q[i] = q_ref + matvec(rot, offsets[i])
         p[i] = ref_velocity
     return q, p

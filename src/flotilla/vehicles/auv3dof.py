@@ -27,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..linalg import matvec
+
 #: Paper values (section 6). Units: kg, kg, kg m^2.
 PAPER_MASS = (215.0, 215.0, 80.0)
 #: Linear damping [N s/m, N s/m, N m s/rad].
@@ -73,13 +75,13 @@ def damping(nu, damp_lin, damp_quad):
 @njit(cache=True)
 def uncertainty(nu, mass, damp_lin, damp_quad):
     """f(nu) = M^-1 (-C(nu) nu - D(nu) nu), eq. 41: the dynamics the network learns."""
-    return (-(coriolis(nu, mass) @ nu) - damping(nu, damp_lin, damp_quad) @ nu) / mass
+    return (-matvec(coriolis(nu, mass), nu) - matvec(damping(nu, damp_lin, damp_quad), nu)) / mass
 
 
 @njit(cache=True)
 def kinematics(eta, nu):
     """eta_dot = R(psi) nu, eq. 41."""
-    return rotation(eta[2]) @ nu
+    return matvec(rotation(eta[2]), nu)
 
 
 @njit(cache=True)

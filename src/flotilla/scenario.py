@@ -15,7 +15,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -520,5 +520,3 @@ def parse_scenario(text: str, file: str = "<string>", name: str = "scenario") ->
         raise ScenarioError(file, "<syntax>", "deep nesting", "valid TOML of sane depth") from None
     return from_dict(data, file=file, text=text, name=name)
 
-
-Loader = Callable[[str], Scenario]

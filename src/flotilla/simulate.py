@@ -33,7 +33,7 @@ from .closed_loop import Outputs, closed_loop, rhs
 from .errors import FailureEvent
 from .integrate import rk4
 from .params import Params, Watch
-from .state import pack, unpack
+from .state import empty_state, unpack
 
 OK, LEFT_FUNNEL, ENTERED_OBSTACLE, VSP_STALLED, DIVERGED = 0, 1, 2, 3, 4
 KIND_NAMES = {LEFT_FUNNEL: "left_funnel", ENTERED_OBSTACLE: "entered_obstacle",
@@ -341,8 +341,6 @@ def virtual_control_at(t, x, p):
 def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
     """Flat state at t = 0 with the defaults of the core issue: psi_d = heading of the VSP
     velocity, nu_e = nu_c(0), nu_g = 0, nu_hat = nu(0), W = 0, integrals = 0."""
-    from .state import empty_state
-
     n = p.offsets.shape[0]
     x, s = empty_state(n, p.rbf_centres.shape[0])
     s.pose[:] = pose
@@ -422,5 +420,4 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
                   integrals)
 
 
-__all__ = ["integrate", "initial_state", "run_chunk", "Monitor", "Record", "RawRun", "Outputs",
-           "pack"]
+__all__ = ["integrate", "initial_state", "run_chunk", "Monitor", "Record", "RawRun", "Outputs"]

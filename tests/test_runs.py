@@ -37,7 +37,8 @@ def test_bundled_scenario_short_run_completes(short_result):
     assert m["n_agents"] == 10 and m["steps"] == 200
     ds = short_result.dataset
     assert ds.sizes == {"time": 21, "agent": 10, "axis": 3, "xy": 2}
-    # Funnel at the saved times is m(t) = 10 exp(-0.07 t) + 1 exactly.
+    # Funnel at the saved times is m(t) = 10 exp(-0.07 t) + 1; rtol 1e-14 allows the few ulps
+    # by which the compiled and NumPy exp may differ.
     assert np.allclose(ds.funnel, 10 * np.exp(-0.07 * ds.time) + 1, rtol=1e-14)
     # Every error stays inside the funnel.
     assert float(abs(ds.tracking_error).max()) < float(ds.funnel.min())
@@ -58,6 +59,7 @@ def test_metrics_minimum_over_every_step_not_only_samples(short_paper):
     pos = fine.dataset.pose.sel(axis=["x", "y"]).values
     d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
     d[:, np.arange(10), np.arange(10)] = np.inf
+    # Same positions, distance computed by NumPy's norm vs the loop's sqrt: a few ulps.
     assert math.isclose(d.min(), fine.metrics["min_inter_agent_distance"], rel_tol=1e-12)
 
 
@@ -78,6 +80,7 @@ def test_stall_is_detected_and_optionally_ends_the_run():
     sim = "stall_time = 0.5"
     r = flotilla.simulate(small(duration=2.0, sim=sim, vel="[0.001, 0.0]"))
     assert r.failure.kind == "vsp_stalled" and r.failure.agent == 1
+    # The stall timer sums dt = 0.01 per step: the event lands within one step of 0.5 s.
     assert r.failure.time == pytest.approx(0.5, abs=0.011)
     go_on = flotilla.simulate(small(duration=2.0, sim=sim + "\nstall_ends_run = false",
                                     vel="[0.001, 0.0]"))

@@ -117,7 +117,7 @@ def closed_loop(t, s, p):
 
 @njit(cache=True)
 def rhs(t, x, p):
-    """Flat-vector right-hand side for :func:`flotilla.integrate.rk4_step`."""
+    """Flat-vector right-hand side x_dot = rhs(t, x, p) for :func:`flotilla.integrate.rk4`."""
     s = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0])
     x_dot, _ = closed_loop(t, s, p)
     return x_dot

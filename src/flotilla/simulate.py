@@ -31,7 +31,8 @@ from numba import njit
 
 from .closed_loop import Outputs, closed_loop, rhs
 from .errors import FailureEvent
-from .integrate import rk4
+from .formation.potential import obstacle_distances
+from .integrate import rk4, rk4_from_k1
 from .params import Params, Watch
 from .state import empty_state, unpack
 
@@ -44,8 +45,10 @@ SUBSTEPS = 16
 #: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
 BOUNDARY_MARGIN = 0.02
 
-#: The RK4 step of the closed loop (cached inside :func:`run_chunk`).
+#: The RK4 step of the closed loop (cached inside :func:`run_chunk`), and the same step given
+#: its first stage, which :func:`observe` has already computed at the end of the last step.
 rk4_step = rk4(rhs)
+rk4_step_from_k1 = rk4_from_k1(rhs)
 
 
 class Monitor(NamedTuple):
@@ -163,27 +166,26 @@ def closest_to_funnel(out):
 def observe(t, x, dt, p, w, mon):
     """Check one state for failures and update the monitors.
 
-    Returns (code, agent, axis, obstacle_active, outputs). ``obstacle_active`` is True when
-    some VSP is within R_s of an obstacle boundary (its repulsion acts).
+    Returns (code, agent, axis, obstacle_active, outputs, x_dot). ``obstacle_active`` is True
+    when some VSP is within R_s of an obstacle boundary (its repulsion acts); ``x_dot`` is the
+    right-hand side at (t, x), the first RK4 stage of the next step.
     """
     n = p.offsets.shape[0]
     s = unpack(x, n, p.rbf_centres.shape[0])
     bad = first_nonfinite_agent(s)
-    _, out = closed_loop(t, s, p)
+    x_dot, out = closed_loop(t, s, p)
     if bad >= 0:
-        return DIVERGED, bad, -1, False, out
+        return DIVERGED, bad, -1, False, out, x_dot
     i, j = funnel_violation(out)
     if i >= 0:
-        return LEFT_FUNNEL, i, j, False, out
+        return LEFT_FUNNEL, i, j, False, out, x_dot
     active = False
+    d_vsp = obstacle_distances(s.vsp_position, p.obstacles)
     for i in range(n):
         for k in range(p.obstacles.shape[0]):
-            dx = s.vsp_position[i, 0] - p.obstacles[k, 0]
-            dy = s.vsp_position[i, 1] - p.obstacles[k, 1]
-            d = np.sqrt(dx * dx + dy * dy) - p.obstacles[k, 2]
-            if d <= 0.0:
-                return ENTERED_OBSTACLE, i, k, False, out
-            if d <= p.r_safe:
+            if d_vsp[i, k] <= 0.0:
+                return ENTERED_OBSTACLE, i, k, False, out, x_dot
+            if d_vsp[i, k] <= p.r_safe:
                 active = True
     # AUV distances to obstacle centres and to each other.
     for k in range(p.obstacles.shape[0]):
@@ -238,8 +240,8 @@ def observe(t, x, dt, p, w, mon):
         else:
             mon.stall_timer[i] = 0.0
     if stalled >= 0 and w.stall_ends_run:
-        return VSP_STALLED, stalled, -1, active, out
-    return OK, -1, -1, active, out
+        return VSP_STALLED, stalled, -1, active, out, x_dot
+    return OK, -1, -1, active, out, x_dot
 
 
 @njit(cache=True)
@@ -257,13 +259,14 @@ def run_chunk(x, k0, n_steps, dt, save_every, p, w, mon):
     rec = new_record(n_save + 1, n)  # + 1: the last good state when a failure ends the run
     active = np.zeros(n_steps, np.bool_)
     jj = 0
+    k1 = rhs(k0 * dt, x, p)
     for step in range(n_steps):
         k = k0 + step
         t = k * dt
-        x_new = rk4_step(t, x, dt, p)
+        x_new = rk4_step_from_k1(t, x, k1, dt, p)
         t_new = (k + 1) * dt
         if np.all(np.isfinite(x_new)):
-            code, agent, axis, act, out = observe(t_new, x_new, dt, p, w, mon)
+            code, agent, axis, act, out, k1 = observe(t_new, x_new, dt, p, w, mon)
             t_event = t_new
         else:
             code, agent, axis, t_event = diagnose_step(t, x, x_new, dt, p, w, mon)
@@ -287,11 +290,11 @@ def diagnose_step(t, x, x_new, dt, p, w, mon):
     for sub in range(SUBSTEPS):
         t_sub = t + (sub + 1) * h
         xs_new = rk4_step(t + sub * h, xs, h, p)
-        code, agent, axis, _, _ = observe(t_sub, xs_new, 0.0, p, w, mon)
+        code, agent, axis, _, _, _ = observe(t_sub, xs_new, 0.0, p, w, mon)
         if code == DIVERGED:
             # At the funnel wall z1 = atanh(e1/m) is singular: a state this close to it that
             # cannot be integrated further has left the funnel numerically.
-            _, _, _, _, last = observe(t + sub * h, xs, 0.0, p, w, mon)
+            last = observe(t + sub * h, xs, 0.0, p, w, mon)[4]
             i, j, margin = closest_to_funnel(last)
             if margin < BOUNDARY_MARGIN:
                 return LEFT_FUNNEL, i, j, t_sub
@@ -308,7 +311,7 @@ def diagnose_step(t, x, x_new, dt, p, w, mon):
 def keep_last(rec, jj, k, x, dt, save_every, p, w, mon):
     """Record the last good state (step k) unless it was saved already, and truncate."""
     if k % save_every != 0:
-        _, _, _, _, out = observe(k * dt, x, 0.0, p, w, mon)
+        out = observe(k * dt, x, 0.0, p, w, mon)[4]
         store(rec, jj, k * dt, unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]), out)
         jj += 1
     return truncate(rec, jj)
@@ -325,7 +328,7 @@ def truncate(rec, j):
 @njit(cache=True)
 def initial_record(x, p, w, mon):
     """Observe and record the state at t = 0."""
-    code, agent, axis, act, out = observe(0.0, x, 0.0, p, w, mon)
+    code, agent, axis, act, out, _ = observe(0.0, x, 0.0, p, w, mon)
     rec = new_record(1, p.offsets.shape[0])
     store(rec, 0, 0.0, unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]), out)
     return code, agent, axis, act, rec

@@ -17,8 +17,9 @@ weights         (N, P, 3)  RBF weights W (eq. 54)                           m/s^
 integrals       (N, 4)     [int|e1|, int t|e1|, int|e_f|, int t|e_f|] dt    mixed
 ==============  =========  ===============================================  ===========
 
-The integrator works on one flat float64 vector; :func:`pack` and :func:`unpack` are the only
-places that know the layout, and :func:`unpack` returns views (no copy).
+The integrator works on one flat float64 vector; :func:`state_size` and :func:`unpack` are the
+only places that know the layout, and :func:`unpack` returns views (no copy), so writing into a
+:class:`State` from :func:`empty_state` fills the flat vector.
 """
 
 from __future__ import annotations
@@ -83,22 +84,3 @@ def empty_state(n, n_rbf):
     """A zero flat vector and its :class:`State` views."""
     x = np.zeros(state_size(n, n_rbf))
     return x, unpack(x, n, n_rbf)
-
-
-@njit(cache=True)
-def pack(s):
-    """Copy a :class:`State` into a new flat vector."""
-    n = s.pose.shape[0]
-    n_rbf = s.weights.shape[1]
-    x, v = empty_state(n, n_rbf)
-    v.pose[:] = s.pose
-    v.velocity[:] = s.velocity
-    v.vsp_position[:] = s.vsp_position
-    v.vsp_velocity[:] = s.vsp_velocity
-    v.psi_d[:] = s.psi_d
-    v.nu_e[:] = s.nu_e
-    v.nu_g[:] = s.nu_g
-    v.nu_hat[:] = s.nu_hat
-    v.weights[:] = s.weights
-    v.integrals[:] = s.integrals
-    return x

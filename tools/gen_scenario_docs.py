@@ -17,8 +17,8 @@ import math
 import sys
 from pathlib import Path
 
-from flotilla.scenario import (MAX_AGENTS, MAX_STEPS, OBSTACLE_KEYS, PAPER_OBSTACLES, SCHEMA,
-                               Key)
+from flotilla.scenario import (MAX_AGENTS, MAX_COORDINATE, MAX_DEPTH, MAX_FILE_BYTES, MAX_STEPS,
+                               OBSTACLE_KEYS, PAPER_OBSTACLES, SCHEMA, Key)
 
 ROOT = Path(__file__).resolve().parent.parent
 OUTPUT = ROOT / "docs" / "scenario.md"
@@ -47,9 +47,12 @@ learning law. Load one with `flotilla.load_scenario(path)` (or a bundled name:
 All values are SI units (metres, seconds, radians, kilograms).
 
 **Every key may be left out** and then takes the paper's value (the *default* column below),
-so an empty file is the paper's scenario, with initial poses drawn from `initial.seed`. The
-bundled `src/flotilla/scenarios/paper.toml` spells the paper's values out, with one fixed
-draw of initial poses.
+so a file holding only `[simulation]` and `method = "CNL"` is the paper's scenario run with
+CNL, with initial poses drawn from `initial.seed`. A file with no key at all (empty, or only
+comments) is refused: it is more often a failed save than a request for the defaults, and
+the bundled name `paper` asks for them explicitly (`flotilla.parse_scenario("")` still
+gives the paper's scenario). The bundled `src/flotilla/scenarios/paper.toml` spells the
+paper's values out, with one fixed draw of initial poses.
 
 Where the paper leaves a value open (`../shared/paper/READING.md`, section 5, "Not stated"),
 the default is a choice made here, listed in the tables like any other: the horizon
@@ -160,6 +163,17 @@ Besides each key's own range (tables below), a scenario must satisfy:
   initial position and psi_d the direction of its initial velocity.
 - When the poses are drawn, `initial.spread` must be large enough to place every agent as
   described above.
+- Every position given (`reference.position`, `formation.offsets`, the x and y of
+  `initial.pose`, `initial.vsp_position`, obstacle centres) is within {max_coordinate:g} m
+  of the origin in each coordinate (beyond it float64 rounding is no longer negligible
+  against metre-scale geometry), and every initial heading satisfies |psi| <= 2 pi (a
+  larger value is most likely in degrees).
+- Obstacles do not overlap: the distance between two centres is larger than the sum of
+  the radii (merge overlapping discs into one).
+
+The file itself must be UTF-8 TOML of at most {max_bytes} bytes ({max_mib:g} MiB; a
+larger file is refused before it is read), with tables and arrays nested at most
+{max_depth} deep.
 
 ## Keys
 """
@@ -248,7 +262,11 @@ def render() -> str:
     intro = (INTRO.replace("{n_obstacles}", str(len(PAPER_OBSTACLES)))
              .replace("{paper_obstacles}", paper)
              .replace("{max_steps}", f"{MAX_STEPS:,}")
-             .replace("{max_agents}", f"{MAX_AGENTS:,}"))
+             .replace("{max_agents}", f"{MAX_AGENTS:,}")
+             .replace("{max_coordinate:g}", f"{MAX_COORDINATE:g}")
+             .replace("{max_bytes}", f"{MAX_FILE_BYTES:,}")
+             .replace("{max_mib:g}", f"{MAX_FILE_BYTES / 2**20:g}")
+             .replace("{max_depth}", str(MAX_DEPTH)))
     parts = [intro]
     for section, keys in SCHEMA.items():
         parts.append(table(section, keys, f"### `[{section}]`"))

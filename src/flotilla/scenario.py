@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -35,6 +36,16 @@ PAPER_OBSTACLES = [{"center": [500.0, 150.0], "radius": 40.0},
 REMEDIES = {"none": REMEDY_NONE, "tangential": REMEDY_TANGENTIAL}
 MAX_AGENTS = 100_000
 MAX_STEPS = 10**9
+#: Largest scenario file read (bytes): 100,000 agents' rows fit; a 50 MB file is refused unread.
+MAX_FILE_BYTES = 16 * 2**20
+#: Deepest nesting of tables and arrays below the top level (the schema needs 3: a section,
+#: an array of rows, a row).
+MAX_DEPTH = 6
+#: Largest |coordinate| of a position (m): beyond it float64 rounding (2e-10 m at 1e6 m)
+#: stops being negligible against the metre-scale geometry, and such values are typos.
+MAX_COORDINATE = 1e6
+#: Largest |initial heading| (rad); a larger value is most likely in degrees.
+MAX_HEADING = 2 * math.pi
 
 
 @dataclass(frozen=True)
@@ -180,8 +191,15 @@ SECTIONS = tuple(SCHEMA) + ("obstacle",)
 
 
 def _suggest(name: str, options) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    same_letters = [o for o in options if o.lower() == name.lower()]
+    close = same_letters or difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _home(key: str, besides: str = "") -> str:
+    """Where a key that is not in its table belongs, as a hint: the sections holding it."""
+    homes = [sec for sec, keys in SCHEMA.items() if key in keys and sec != besides]
+    return f" ({key!r} is a key of {' and '.join(f'[{h}]' for h in homes)})" if homes else ""
 
 
 def _is_number(v) -> bool:
@@ -285,6 +303,25 @@ class Scenario:
         """The same scenario with another controller variant."""
         return self.with_value("simulation.method", method)
 
+    def to_toml(self) -> str:
+        """This scenario as TOML text with every key written out (drawn initial poses
+        included), so that ``parse_scenario(s.to_toml())`` has the same values and obstacles.
+
+        Floats are written with ``repr``, which reads back to the same float64."""
+        lines = [f"# flotilla scenario {self.name!r}, resolved from {self.source}"]
+        if not self.obstacles:
+            lines.append("obstacle = []")
+        for section, keys in SCHEMA.items():
+            lines.append(f"\n[{section}]")
+            for key in keys:
+                value = self.values[section][key]
+                if value is not None:
+                    lines.append(f"{key} = {_toml_value(value)}")
+        for ox, oy, r in self.obstacles:
+            lines.append(f"\n[[obstacle]]\ncenter = {_toml_value([ox, oy])}\n"
+                         f"radius = {_toml_value(r)}")
+        return "\n".join(lines) + "\n"
+
     def params(self) -> tuple[Params, Watch]:
         """Numerical parameters of the compiled core for this scenario's method."""
         v = self.values
@@ -326,6 +363,20 @@ class Scenario:
         return {"pose": pose, "velocity": vel, "vsp_position": q0, "vsp_velocity": p0}
 
 
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # finite after validation; repr round-trips exactly
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}")  # schema bug, not user input
+
+
 def random_initial_poses(offsets, ref_position, seed: int, spread: float, min_separation: float,
                          obstacles=(), max_tries: int = 100_000,
                          heading: float = 0.0) -> np.ndarray:
@@ -365,15 +416,16 @@ def from_dict(data: dict, file: str = "<dict>", text: str = "", name: str = "sce
     for sec in data:
         if sec not in SECTIONS:
             ck.fail(sec, "[...]" if isinstance(data[sec], dict) else data[sec],
-                    "not a section; sections are " + ", ".join(SECTIONS) + _suggest(sec, SECTIONS))
+                    "not a section; sections are " + ", ".join(SECTIONS)
+                    + (_home(sec) or _suggest(sec, SECTIONS)))
     for sec, keys in SCHEMA.items():
         given = data.get(sec, {})
         if not isinstance(given, dict):
             ck.fail(sec, given, f"a table [{sec}]")
         for key in given:
             if key not in keys:
-                ck.fail(f"{sec}.{key}", given[key],
-                        f"not a key of [{sec}]; keys are " + ", ".join(keys) + _suggest(key, keys))
+                ck.fail(f"{sec}.{key}", given[key], f"not a key of [{sec}]; keys are "
+                        + ", ".join(keys) + (_suggest(key, keys) or _home(key, sec)))
         values[sec] = {k: (ck.value(f"{sec}.{k}", given[k], spec) if k in given
                            else copy.deepcopy(spec.default))
                        for k, spec in keys.items()}
@@ -406,8 +458,41 @@ def _obstacles(ck: _Checker, data: dict) -> list:
     return out
 
 
+def _coordinates(ck: _Checker, v: dict, obstacles: list) -> None:
+    """Positions within MAX_COORDINATE of the origin, initial headings within MAX_HEADING."""
+    where = f"a coordinate with |value| <= {MAX_COORDINATE:g} m"
+    ini = v["initial"]
+    rows = [("reference.position", [v["reference"]["position"]], False),
+            ("formation.offsets", v["formation"]["offsets"], True),
+            ("initial.pose", ini["pose"] or [], True),
+            ("initial.vsp_position", ini["vsp_position"] or [], True)]
+    rows += [(f"obstacle[{k}].center", [[ox, oy]], False) for k, (ox, oy, _) in enumerate(obstacles)]
+    for key, table, indexed in rows:
+        for i, row in enumerate(table):
+            for j in range(2):
+                if abs(row[j]) > MAX_COORDINATE:
+                    ck.fail(f"{key}[{i}][{j}]" if indexed else f"{key}[{j}]", row[j], where)
+    for i, row in enumerate(ini["pose"] or []):
+        if abs(row[2]) > MAX_HEADING:
+            ck.fail(f"initial.pose[{i}][2]", row[2], f"a heading in radians, |psi| <= 2 pi = "
+                    f"{MAX_HEADING:.6g} (degrees given?)")
+
+
+def _obstacle_overlaps(ck: _Checker, obstacles: list) -> None:
+    for k, (xk, yk, rk) in enumerate(obstacles):
+        for j, (xj, yj, rj) in enumerate(obstacles[:k]):
+            d = math.hypot(xk - xj, yk - yj)
+            if not d > rk + rj:
+                ck.fail(f"obstacle[{k}].center", [xk, yk],
+                        f"clear of obstacle[{j}] (centre [{xj:g}, {yj:g}], radius {rj:g} m): "
+                        f"centre distance {d:.4g} m must be > {rk + rj:g} m, the sum of the radii "
+                        "(merge overlapping discs into one)")
+
+
 def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
     sim, ini, pl = v["simulation"], v["initial"], v["planner"]
+    _coordinates(ck, v, obstacles)
+    _obstacle_overlaps(ck, obstacles)
     if sim["dt"] > sim["duration"]:
         ck.fail("simulation.dt", sim["dt"], f"<= simulation.duration = {sim['duration']:g}")
     if sim["duration"] / sim["dt"] > MAX_STEPS:
@@ -499,15 +584,26 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
                             + ", ".join(sorted(ships)) + ")" + _suggest(name, ships))
     if path.is_dir():
         raise ScenarioError(file, "<file>", name, "a file, not a directory")
+    limit = f"a scenario file of at most {MAX_FILE_BYTES} bytes ({MAX_FILE_BYTES / 2**20:g} MiB)"
     try:
-        raw = path.read_bytes()
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(file, "<file>", f"{size} bytes", limit)
+        with path.open("rb") as fh:  # also bounds what a pipe or device can feed in
+            raw = fh.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(file, "<file>", name, f"a readable file ({exc.strerror})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(file, "<file>", f"more than {MAX_FILE_BYTES} bytes", limit)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(file, "<file>", f"byte {exc.start}", "UTF-8 text") from None
-    return parse_scenario(text, file=file, name=path.stem)
+    scenario = parse_scenario(text, file=file, name=path.stem)
+    if not scenario.given:  # an empty save, or a file of comments: not a request for defaults
+        raise ScenarioError(file, "<file>", "no sections or keys", "a scenario with at least one "
+                            "section or key (the paper's scenario is the bundled name 'paper')")
+    return scenario
 
 
 def parse_scenario(text: str, file: str = "<string>", name: str = "scenario") -> Scenario:
@@ -518,5 +614,21 @@ def parse_scenario(text: str, file: str = "<string>", name: str = "scenario") ->
         raise ScenarioError(file, "<syntax>", str(exc).split("\n")[0], "valid TOML") from None
     except RecursionError:
         raise ScenarioError(file, "<syntax>", "deep nesting", "valid TOML of sane depth") from None
+    _check_depth(data, file)
     return from_dict(data, file=file, text=text, name=name)
+
+
+def _check_depth(data: dict, file: str) -> None:
+    """Refuse tables and arrays nested deeper than MAX_DEPTH (walked without recursion)."""
+    stack = [(data, 0, "")]
+    while stack:
+        node, depth, path = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ScenarioError(file, path, f"nested {depth} deep",
+                                f"tables and arrays nested at most {MAX_DEPTH} deep")
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for key, child in items:
+            if isinstance(child, (dict, list)):
+                sub = f"{path}.{key}" if isinstance(key, str) else f"{path}[{key}]"
+                stack.append((child, depth + 1, sub.lstrip(".") if depth < 2 else path))
 

@@ -15,6 +15,7 @@ import numpy as np
 import xarray as xr
 
 from .errors import FailureEvent, SimulationFailure
+from .faults import describe
 from .scenario import Scenario, load_scenario
 from .simulate import initial_state, integrate
 
@@ -93,11 +94,14 @@ def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,
              progress: Callable[[float, float], None] | None = None,
-             chunk_steps: int = 2000) -> Result:
+             chunk_steps: int = 2000, *, faults=(),
+             stop: Callable[[], bool] | None = None) -> Result:
     """Run a scenario (a :class:`Scenario`, a TOML path or a bundled name).
 
     ``method`` overrides ``simulation.method``. Failures during the run are results: the
     returned :class:`Result` has ``status == "failed"`` and keeps everything up to the event.
+    ``faults`` are injected faults (:mod:`flotilla.faults`). ``stop()`` is asked at every
+    chunk boundary; True ends the run there with ``status == "interrupted"``.
     """
     from . import __version__
     from .metrics import compute
@@ -111,9 +115,11 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
     x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
     sim = scenario["simulation"]
     raw = integrate(p, w, x0, sim["dt"], sim["duration"], sim["save_interval"], progress,
-                    chunk_steps)
-    status = "completed" if raw.failure is None else "failed"
-    metrics = compute(raw, scenario, p, sim["dt"], status)
+                    chunk_steps, faults=faults, stop=stop)
+    status = ("failed" if raw.failure is not None else "interrupted" if raw.interrupted
+              else "completed")
+    metrics = compute(raw, scenario, raw.params or p, sim["dt"], status)
+    metrics["faults"] = [describe(f) for f in faults]
     metrics["flotilla_version"] = __version__
     ds = to_dataset(raw.record, scenario, metrics, __version__)
     return Result(ds, metrics, raw.failure)
@@ -145,6 +151,7 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
         "obstacles": json.dumps([list(o) for o in scenario.obstacles]),
         "safety_radius": scenario["planner"]["safety_radius"],
         "offsets": json.dumps(scenario["formation"]["offsets"]),
+        "faults": json.dumps(metrics.get("faults", [])),
         "Conventions": "CF-1.8",
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from .closed_loop import Outputs, closed_loop, rhs
+from . import faults as _faults
 from .errors import FailureEvent
 from .formation.potential import obstacle_distances
 from .integrate import rk4, rk4_from_k1
@@ -386,14 +387,19 @@ class RawRun(NamedTuple):
     wall_time_s: float
     final_state: np.ndarray
     final_state_integrals: np.ndarray  #: (N, 4) integrals at the last good state
+    interrupted: bool = False  #: ``stop()`` ended the run early
+    params: Params | None = None  #: the parameters at the end (faults may add obstacles)
 
 
 def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
               save_interval: float, progress: Callable[[float, float], None] | None = None,
-              chunk_steps: int = 2000) -> RawRun:
+              chunk_steps: int = 2000, *, faults=(),
+              stop: Callable[[], bool] | None = None) -> RawRun:
     """Run the compiled loop chunk by chunk from x0 for ``duration`` seconds.
 
-    ``progress(t, T)`` is called at every chunk boundary.
+    ``progress(t, T)`` is called at every chunk boundary. ``faults`` (:mod:`flotilla.faults`)
+    are applied at their steps, between chunks. ``stop()``, when given, is asked at every chunk
+    boundary; True ends the run there with ``interrupted`` set (everything so far is kept).
     """
     start = _time.perf_counter()
     n_total = int(round(duration / dt))
@@ -407,8 +413,19 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     k = 0
     if code != OK:
         failure = failure_event(code, agent, axis, 0.0, p)
+    pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])
+    interrupted = False
     while failure is None and k < n_total:
-        n = min(chunk_steps, n_total - k)
+        if stop is not None and stop():
+            interrupted = True
+            break
+        if pending and pending[0][0] == k:  # a fault, then the loop's check of the new state
+            x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
+            code, agent, axis = observe(k * dt, x, 0.0, p, w, mon)[:3]
+            if code != OK:
+                failure = failure_event(code, agent, axis, k * dt, p)
+            continue
+        n = min(chunk_steps, n_total - k, pending[0][0] - k if pending else n_total)
         x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, p, w, mon)
         records.append(rec)
         actives.append(act)
@@ -420,7 +437,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     active = np.concatenate(actives) if actives else np.zeros(0, bool)
     integrals = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]).integrals.copy()
     return RawRun(_concat(records), mon, active, failure, k, _time.perf_counter() - start, x,
-                  integrals)
+                  integrals, interrupted, p)
 
 
 __all__ = ["integrate", "initial_state", "run_chunk", "Monitor", "Record", "RawRun", "Outputs"]

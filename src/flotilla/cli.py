@@ -1,8 +1,9 @@
 """Command-line interface: a thin shell over the library.
 
-Exit codes (``docs/cli.md``): 0 success; 2 invalid input (bad scenario, bad arguments);
-3 the run failed (a recorded failure event: left_funnel, entered_obstacle, vsp_stalled,
-diverged); 4 the results could not be written.
+Exit codes (``docs/cli.md``): 0 success; 2 invalid input (bad scenario, bad arguments, an
+output folder that already holds results without ``--force``); 3 the run failed (a recorded
+failure event: left_funnel, entered_obstacle, vsp_stalled, diverged); 4 the results could not
+be written; 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM) with the partial results saved.
 """
 
 from __future__ import annotations
@@ -12,9 +13,30 @@ import sys
 from pathlib import Path
 
 from .errors import ScenarioError
+from .interrupts import StopRequest
 from .params import METHODS
 
 EXIT_OK, EXIT_INPUT, EXIT_FAILED, EXIT_OUTPUT = 0, 2, 3, 4
+#: The files a run writes; a folder holding any of them is not overwritten without --force.
+RESULT_FILES = ("metrics.json", "result.nc")
+
+
+class OutputExists(Exception):
+    """The output folder already holds results (exit code 2 unless --force)."""
+
+
+def _claim(folders: list[Path], force: bool) -> None:
+    """Refuse output folders that hold results (or are files); with ``force`` delete the old
+    result files instead, so that an interrupted run never leaves them beside new ones."""
+    for d in folders:
+        if d.exists() and not d.is_dir():
+            raise OutputExists(f"--out {d}: exists and is not a folder")
+        found = [name for name in RESULT_FILES if (d / name).exists()]
+        if found and not force:
+            raise OutputExists(f"--out {d}: already holds results ({', '.join(found)}); pass "
+                               "--force to overwrite them, or choose another folder")
+        for name in found:
+            (d / name).unlink()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,13 +71,13 @@ def _load(name: str, duration: float | None = None):
     return scenario
 
 
-def _run_one(scenario, method, out: Path, quiet: bool):
+def _run_one(scenario, method, out: Path, quiet: bool, stop=None):
     from .results import simulate
 
     label = f"{scenario.name} {method or scenario.method}"
     update, close = _progress(quiet, scenario["simulation"]["duration"], label)
     try:
-        result = simulate(scenario, method=method, progress=update)
+        result = simulate(scenario, method=method, progress=update, stop=stop)
     finally:
         close()
     result.save(out)
@@ -76,7 +98,13 @@ def cmd_run(args) -> int:
     scenario = _load(args.scenario, args.duration)
     method = args.method or scenario.method
     out = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{method}"
-    result = _run_one(scenario, method, out, args.quiet)
+    _claim([out], args.force)
+    with StopRequest() as stop:
+        result = _run_one(scenario, method, out, args.quiet, stop)
+    if stop.signum is not None:
+        print(f"flotilla: interrupted by {stop.name} at t = {result.metrics['simulated_time']:g}"
+              f" s; results up to then in {out} (status {result.status!r})", file=sys.stderr)
+        return stop.exit_code
     if result.failure is not None:
         print(f"flotilla: run failed: {result.failure.kind}: {result.failure.message} "
               f"(results up to then in {out})", file=sys.stderr)
@@ -109,16 +137,28 @@ def metrics_table(results: dict) -> str:
 def cmd_paper(args) -> int:
     scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
     out = Path(args.out)
+    _claim([out / method for method in METHODS], args.force)
     results = {}
     failed = False
-    for method in METHODS:
-        result = _run_one(scenario, method, out / method, args.quiet)
-        results[method] = result.metrics
-        failed |= result.failure is not None
+    with StopRequest() as stop:
+        for method in METHODS:
+            if stop():  # the methods after an interrupted one are not started
+                break
+            result = _run_one(scenario, method, out / method, args.quiet, stop)
+            results[method] = result.metrics
+            failed |= result.failure is not None
     print(f"{scenario.name} scenario, {scenario['simulation']['duration']:g} s, "
           f"saddle remedy {scenario['planner']['saddle_remedy']!r}; means over "
           f"{scenario.n_agents} agents; results in {out}/<method>/")
     print(metrics_table(results))
+    if stop.signum is not None:
+        last = list(results)[-1]
+        skipped = [m for m in METHODS if m not in results]
+        print(f"flotilla: interrupted by {stop.name} during {last} at t = "
+              f"{results[last]['simulated_time']:g} s (saved, status "
+              f"{results[last]['status']!r}); not run: {', '.join(skipped) or 'none'}",
+              file=sys.stderr)
+        return stop.exit_code
     return EXIT_FAILED if failed and args.strict else EXIT_OK
 
 
@@ -137,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default results/NAME-METHOD)")
     p.add_argument("--duration", type=float, help="override simulation.duration (s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite results already in the output folder")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("paper", help="reproduce the paper: CNL-FC, CNL and NNL",
@@ -148,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help="exit with code 3 if any method's run failed")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite results already in the output folders")
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("check", help="validate a scenario without running it",
@@ -167,6 +211,13 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"flotilla: invalid scenario: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OutputExists as exc:
+        print(f"flotilla: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:  # a second signal while the first was being handled
+        print("flotilla: interrupted twice; stopped at once (results saved so far are whole)",
+              file=sys.stderr)
+        return 128 + 2
     except OSError as exc:
         print(f"flotilla: cannot write results: {exc}", file=sys.stderr)
         return EXIT_OUTPUT

@@ -1,0 +1,44 @@
+"""Determinism: the same scenario gives bit-identical result.nc data, run after run and with
+1 or 2 Numba threads (docs/reliability.md says what may change across Numba/NumPy versions)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import flotilla
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def assert_same_data(a, b):
+    assert set(a.data_vars) == set(b.data_vars)
+    for name in a.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+    np.testing.assert_array_equal(a.time.values, b.time.values)
+    volatile = {"scenario_source"}  # where the file was; everything else must match
+    assert {k: v for k, v in a.attrs.items() if k not in volatile} == \
+        {k: v for k, v in b.attrs.items() if k not in volatile}
+
+
+def test_repeated_runs_save_bit_identical_results(short_paper, tmp_path):
+    s = short_paper.with_value("simulation.duration", 1.0)
+    for d in ("a", "b"):
+        flotilla.simulate(s).save(tmp_path / d)
+    assert_same_data(flotilla.load(tmp_path / "a"), flotilla.load(tmp_path / "b"))
+    ma, mb = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("a", "b"))
+    ma.pop("wall_time_s"), mb.pop("wall_time_s")
+    assert ma == mb
+
+
+def test_one_and_two_threads_give_bit_identical_results(tmp_path):
+    for threads in ("1", "2"):
+        env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), NUMBA_NUM_THREADS=threads)
+        proc = subprocess.run([sys.executable, "-m", "flotilla.cli", "run", "paper",
+                               "--duration", "1", "--out", str(tmp_path / threads), "--quiet"],
+                              capture_output=True, text=True, timeout=600, env=env)
+        assert proc.returncode == 0, proc.stderr
+    assert_same_data(flotilla.load(tmp_path / "1"), flotilla.load(tmp_path / "2"))

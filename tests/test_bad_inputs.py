@@ -12,7 +12,6 @@ in-process (``flotilla.cli.main``); a few subprocess runs check that no tracebac
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest

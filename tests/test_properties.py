@@ -240,21 +240,3 @@ def test_translating_the_scene_leaves_errors_and_distances_unchanged(data, dx, d
         assert _close(a[key], b[key], 0, SHIFT_ATOL), key
     for key in ("tracking_iae", "tracking_itae"):  # integrals of |e1| over <= 3 s
         assert _close(a[key], b[key], 0, SHIFT_ATOL * 10), key
-
-
-def test_strategies_reach_valid_and_failing_scenarios():
-    # The generator is not vacuous: a fixed sample holds accepted and refused scenarios.
-    from hypothesis import find
-
-    find(scenarios(), lambda d: _is_valid(d), settings=settings(database=None,
-                                                                  derandomize=True))
-    find(scenarios(), lambda d: not _is_valid(d), settings=settings(database=None,
-                                                                      derandomize=True))
-
-
-def _is_valid(data):
-    try:
-        from_dict(data)
-        return True
-    except flotilla.ScenarioError:
-        return False

@@ -214,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     except OutputExists as exc:
         print(f"flotilla: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:  # a second signal while the first was being handled
-        print("flotilla: interrupted twice; stopped at once (results saved so far are whole)",
+    except KeyboardInterrupt:  # a second signal during a run, or Ctrl-C outside one
+        print("flotilla: interrupted; stopped at once (files already written are whole)",
               file=sys.stderr)
         return 128 + 2
     except OSError as exc:

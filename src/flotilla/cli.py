@@ -110,16 +110,121 @@ def cmd_paper(args) -> int:
     scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
     out = Path(args.out)
     results = {}
+    datasets = {}
     failed = False
     for method in METHODS:
         result = _run_one(scenario, method, out / method, args.quiet)
         results[method] = result.metrics
+        datasets[method] = result.dataset
         failed |= result.failure is not None
+    figures, note = _write_figures(datasets, out / "figures")
+    from .report import write_report
+
+    write_report(out, scenario, results, datasets,
+                 {n: f"figures/fig{n:02d}.png" for n in figures} if figures else None, note)
     print(f"{scenario.name} scenario, {scenario['simulation']['duration']:g} s, "
           f"saddle remedy {scenario['planner']['saddle_remedy']!r}; means over "
           f"{scenario.n_agents} agents; results in {out}/<method>/")
     print(metrics_table(results))
+    if not args.quiet:
+        print(f"report: {out / 'report.md'}" + (f"; figures: {out / 'figures'}/" if figures
+                                                 else ""))
     return EXIT_FAILED if failed and args.strict else EXIT_OK
+
+
+def _write_figures(runs: dict, out: Path):
+    """(figure numbers written, None) or ((), reason) when matplotlib is missing."""
+    from .errors import MissingDependencyError
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from .plotting import FIGURES, save_figures
+    except (ImportError, MissingDependencyError):
+        note = ("Figures not written: matplotlib is not installed "
+                "(pip install 'flotilla[plot]', then flotilla plot on this folder).")
+        print(f"warning: {note}", file=sys.stderr)
+        return (), note
+    save_figures(runs, out)
+    return tuple(FIGURES), None
+
+
+def _load_runs(path: Path) -> dict:
+    """{method: Dataset} from a run folder (result.nc) or a paper folder (METHOD/result.nc)."""
+    from .errors import ResultError
+    from .results import load
+
+    if (path / "result.nc").is_file():
+        files = [path / "result.nc"]
+    else:
+        files = [path / m / "result.nc" for m in METHODS if (path / m / "result.nc").is_file()]
+    if path.is_file() and path.suffix == ".nc":
+        files = [path]
+    if not files:
+        raise ResultError(path, "no result.nc here nor in CNL-FC/, CNL/ or NNL/ below it; "
+                          "expected the folder of flotilla run or flotilla paper")
+    runs = {}
+    for f in files:
+        try:
+            ds = load(f)
+        except (OSError, ValueError) as exc:
+            raise ResultError(f, f"not a readable result file ({exc})") from None
+        runs[str(ds.attrs.get("method", f.parent.name))] = ds
+    return runs
+
+
+def cmd_plot(args) -> int:
+    from .errors import ArgumentError, MissingDependencyError, ResultError
+
+    src = Path(args.result_dir)
+    try:
+        runs = _load_runs(src)
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from .plotting import save_figures
+
+        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "figures"
+        written = save_figures(runs, out, agent=args.agent, formats=tuple(args.format))
+    except (ResultError, MissingDependencyError, ArgumentError) as exc:
+        print(f"flotilla: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except ImportError:
+        print("flotilla: error: plotting needs matplotlib: pip install 'flotilla[plot]'",
+              file=sys.stderr)
+        return EXIT_INPUT
+    if not args.quiet:
+        print(f"{len(written)} files ({', '.join(runs)}) in {out}")
+    return EXIT_OK
+
+
+def cmd_animate(args) -> int:
+    from .errors import ArgumentError, MissingDependencyError, ResultError
+
+    try:
+        runs = _load_runs(Path(args.result_dir))
+        method = args.method or ("CNL-FC" if "CNL-FC" in runs else next(iter(runs)))
+        if method not in runs:
+            raise ResultError(args.result_dir, f"--method {method}: no result for it; have "
+                              f"{', '.join(runs)}")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from .plotting.animation import animate
+
+        path = animate(runs[method], args.out, fps=args.fps, speed=args.speed, dpi=args.dpi,
+                       progress=not args.quiet)
+    except (ResultError, MissingDependencyError, ArgumentError) as exc:
+        print(f"flotilla: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except ImportError:
+        print("flotilla: error: animation needs matplotlib: pip install 'flotilla[plot]'",
+              file=sys.stderr)
+        return EXIT_INPUT
+    if not args.quiet:
+        print(f"{method}: animation in {path}")
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,7 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("paper", help="reproduce the paper: CNL-FC, CNL and NNL",
                        description="Run the bundled paper scenario for the three methods into "
-                       "OUT/CNL-FC, OUT/CNL and OUT/NNL and print the main metrics.")
+                       "OUT/CNL-FC, OUT/CNL and OUT/NNL, print the main metrics, and write the "
+                       "figures (OUT/figures/fig02 ... fig13, png and pdf) and OUT/report.md.")
     p.add_argument("--out", default="results", help="output folder (default results)")
     p.add_argument("--scenario", help="another scenario instead of the bundled paper one")
     p.add_argument("--duration", type=float, help="override simulation.duration (s)")
@@ -149,6 +255,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit with code 3 if any method's run failed")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("plot", help="the paper's figures 2-13 for saved results",
+                       description="Write fig02 ... fig13 for a flotilla run folder (single-method "
+                       "figures) or a flotilla paper folder (all methods).")
+    p.add_argument("result_dir", help="folder with result.nc, or with CNL-FC/, CNL/, NNL/")
+    p.add_argument("--out", help="output folder (default RESULT_DIR/figures)")
+    p.add_argument("--agent", type=int, default=1, help="agent shown (1-based; default 1)")
+    p.add_argument("--format", nargs="+", default=["png", "pdf"],
+                   choices=("png", "pdf", "svg"), help="file formats (default png pdf)")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("animate", help="animate the fleet of a saved run (gif or mp4)",
+                       description="Animate the AUVs, their VSPs, the formation outline and the "
+                       "obstacles of a saved run. .gif needs only matplotlib; .mp4 needs the "
+                       "animate extra (imageio-ffmpeg).")
+    p.add_argument("result_dir", help="folder with result.nc, or with CNL-FC/, CNL/, NNL/")
+    p.add_argument("--out", required=True, help="output file, .gif or .mp4")
+    p.add_argument("--method", choices=METHODS, help="which run of a paper folder "
+                   "(default CNL-FC)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--speed", type=float, default=25.0,
+                   help="simulated seconds per second of animation (default 25)")
+    p.add_argument("--dpi", type=float, default=100.0, help="resolution (default 100)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description="Validate a scenario file; exit 0 if valid, 2 if not.")

@@ -76,3 +76,31 @@ class SimulationFailure(FlotillaError, RuntimeError):
     def __init__(self, event: FailureEvent):
         self.event = event
         super().__init__(event.message)
+
+
+class MissingDependencyError(FlotillaError, ImportError):
+    """An optional dependency is not installed; the message gives the install command."""
+
+    def __init__(self, package: str, extra: str, purpose: str):
+        self.package = package
+        self.extra = extra
+        super().__init__(f"{purpose} needs {package}, which is not installed: "
+                         f"pip install 'flotilla[{extra}]'")
+
+
+class ResultError(FlotillaError, ValueError):
+    """A result folder or file is missing or is not a flotilla result."""
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        super().__init__(f"{path}: {problem}")
+
+
+class ArgumentError(FlotillaError, ValueError):
+    """A bad argument to a library function (not a scenario value): names it, its value and
+    what is allowed."""
+
+    def __init__(self, name: str, value: object, allowed: str):
+        self.name = name
+        self.value = value
+        super().__init__(f"{name} = {value!r}: {allowed}")

@@ -1,0 +1,57 @@
+"""Figures of the paper (2-13) and the fleet animation, from saved or in-memory results.
+
+Never called from inside the simulation. Needs matplotlib (``pip install 'flotilla[plot]'``);
+without it every function raises :class:`~flotilla.errors.MissingDependencyError`.
+
+    import flotilla
+    from flotilla import plotting
+    runs = {m: flotilla.load(f"results/{m}") for m in flotilla.METHODS}
+    fig = plotting.fig06_error_funnel(runs, agent=1)
+    fig.savefig("fig06.pdf")
+    plotting.save_figures(runs, "results/figures")     # fig02 ... fig13, png + pdf
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._common import METHOD_COLOURS, as_runs
+from .figures import (CAPTIONS, FIGURES, fig02_trajectories, fig03_obstacle_distances,
+                      fig04_inter_agent_distances, fig05_tracking, fig06_error_funnel,
+                      fig07_tracking_index, fig08_velocity, fig09_control, fig10_f_estimate,
+                      fig11_learning_index, fig12_prediction_error, fig13_weight_norm)
+
+
+def save_figures(results, out_dir, agent: int = 1, formats=("png", "pdf"),
+                 numbers=None) -> list[Path]:
+    """Write ``figNN.<format>`` for each figure number (default 2-13) into ``out_dir``.
+
+    Returns the paths written, in order.
+    """
+    runs = as_runs(results)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for num in (FIGURES if numbers is None else numbers):
+        fig = FIGURES[num](runs, agent=agent)
+        for k, fmt in enumerate(formats):
+            path = out / f"fig{num:02d}.{fmt}"
+            fig.savefig(path, format=fmt)
+            if k == 0:  # the layout is solved by the first draw; the others reuse it
+                fig.set_layout_engine("none")
+            written.append(path)
+    return written
+
+
+def __getattr__(name):  # the animation module imports matplotlib.animation: load it on use
+    if name == "animate":
+        from .animation import animate
+        return animate
+    raise AttributeError(name)
+
+
+__all__ = ["CAPTIONS", "FIGURES", "METHOD_COLOURS", "animate", "save_figures",
+           "fig02_trajectories", "fig03_obstacle_distances", "fig04_inter_agent_distances",
+           "fig05_tracking", "fig06_error_funnel", "fig07_tracking_index", "fig08_velocity",
+           "fig09_control", "fig10_f_estimate", "fig11_learning_index",
+           "fig12_prediction_error", "fig13_weight_norm"]

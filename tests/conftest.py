@@ -19,3 +19,15 @@ def short_paper(paper):
 @pytest.fixture(scope="session")
 def short_result(short_paper):
     return flotilla.simulate(short_paper)
+
+
+@pytest.fixture(scope="session")
+def paper_runs(paper):
+    """The bundled scenario cut to 20 s, once per method: {method: Result}."""
+    short = paper.with_value("simulation.duration", 20.0)
+    return {m: flotilla.simulate(short, method=m) for m in flotilla.METHODS}
+
+
+@pytest.fixture(scope="session")
+def paper_datasets(paper_runs):
+    return {m: r.dataset for m, r in paper_runs.items()}

@@ -160,6 +160,9 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                   f"independent readings of the printed law give about "
                   f"{READING_MIN_DISTANCE[k]:g} m (READING.md section 5). The initial poses are "
                   "a seeded random draw (the paper's are not published).")
+        if ours > 2 * paper:
+            reason = (f"the {horizon:g} s horizon ends before the fleet passes O{k + 1} (closest "
+                      f"AUV {who} at {ours:.1f} m)")
         rows.append(Row(f"min distance to O{k + 1} centre [m] ({main})", f"{paper:g}",
                         f"{ours:.2f}", reason))
 
@@ -255,7 +258,7 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
         for name, paper, key in (("IAE", p_iae, "learning_iae"), ("ITAE", p_itae, "learning_itae")):
             q = f"mean learning {name} J_f ({method})"
             if mm is None:
-                rows.append(Row(q, f"{paper:g}", "not run", ""))
+                rows.append(Row(q, f"{paper:,g}", "not run", ""))
                 continue
             ours = mm[f"{key}_mean"]
             share = _share_by(datasets[method], key, 10.0) if method in datasets else None
@@ -266,7 +269,7 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                       "shows how this index moves with the grid.")
             if horizon < 499.0:
                 reason += f" Our horizon is {horizon:g} s (the paper's about 500 s)."
-            rows.append(Row(q, f"{paper:g}", _g(ours), reason + (f" {_failed(mm)}." if _failed(mm) else "")))
+            rows.append(Row(q, f"{paper:,g}", _g(ours), reason + (f" {_failed(mm)}." if _failed(mm) else "")))
 
     # Orderings the paper claims.
     present = [k for k in METHODS if k in metrics]

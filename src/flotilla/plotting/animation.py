@@ -32,7 +32,8 @@ def _writer(path: Path, fps: float):
         except ImportError:
             raise MissingDependencyError("imageio-ffmpeg", "animate", "mp4 output") from None
         c.mpl().rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-        return anim.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+        return anim.FFMpegWriter(fps=fps, codec="libx264", extra_args=[  # yuv420p needs even sizes
+            "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
     raise ArgumentError("out", str(path), "a file ending in .gif or .mp4")
 
 

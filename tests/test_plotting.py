@@ -80,16 +80,17 @@ def test_fig04_inter_agent_distances(paper_datasets):
     assert bottom.get_yscale() == "log"
 
 
-@pytest.mark.parametrize("func, extra", [(plotting.fig05_tracking, 1),
-                                         (plotting.fig06_error_funnel, 2)])
-def test_fig05_fig06_three_methods_full_and_zoom(paper_datasets, func, extra):
+@pytest.mark.parametrize("func, extra, n_axes", [(plotting.fig05_tracking, 1, 6),
+                                                 (plotting.fig06_error_funnel, 2, 9)])
+def test_fig05_fig06_three_methods_full_and_zoom(paper_datasets, func, extra, n_axes):
     fig = func(paper_datasets)
     axes = _axes(fig)
-    assert len(axes) == 6  # x, y, psi by (full, zoom)
+    assert len(axes) == n_axes  # x, y, psi by (full, zoom[, after the zoom])
     _check_labels(fig)
     for ax in axes:
         assert len(ax.lines) == 3 + extra  # three methods + eta_d, or + the two funnel bounds
-    labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    legend = axes[0].get_legend() or fig.legends[0]
+    labels = [t.get_text() for t in legend.get_texts()]
     assert labels[:3] == ["CNL-FC", "CNL", "NNL"]
     colours = [line.get_color() for line in axes[0].lines[:3]]
     assert colours == [_common.METHOD_COLOURS[m] for m in ("CNL-FC", "CNL", "NNL")]
@@ -104,7 +105,7 @@ def test_fig06_funnel_is_the_saved_bound(paper_datasets):
 
 
 @pytest.mark.parametrize("num, n_axes, n_lines", [(7, 2, 3), (8, 6, 3), (9, 6, 3), (10, 3, 4),
-                                                  (11, 2, 2), (12, 3, 2), (13, 1, 2)])
+                                                  (11, 2, 2), (12, 6, 2), (13, 1, 2)])
 def test_method_figures(paper_datasets, num, n_axes, n_lines):
     fig = FIGURES[num](paper_datasets)
     axes = _axes(fig)
@@ -118,11 +119,10 @@ def test_method_figures(paper_datasets, num, n_axes, n_lines):
     assert colours == {_common.METHOD_COLOURS[m] for m in methods}
 
 
-def test_fig12_has_the_inset(paper_datasets):
+def test_fig12_has_the_zoom(paper_datasets):
     fig = plotting.fig12_prediction_error(paper_datasets)
-    insets = [child for ax in fig.axes for child in ax.child_axes]
-    assert len(insets) == 3
-    assert insets[0].get_xlim() == (0.0, 50.0)
+    axes = _axes(fig)
+    assert [ax.get_xlim() for ax in axes[1::2]] == [(0.0, 50.0)] * 3
 
 
 def test_agent_parameter(paper_datasets):
@@ -160,7 +160,8 @@ def test_failed_run_is_named_in_the_legend(paper_datasets):
     assert [t.get_text() for t in _axes(fig)[0].get_legend().get_texts()] == ["CNL-FC"]
     fig = plotting.fig07_tracking_index({"CNL-FC": paper_datasets["CNL-FC"], "CNL": ds})
     texts = [t.get_text() for t in _axes(fig)[0].get_legend().get_texts()]
-    assert texts == ["CNL-FC", "CNL (failed: left_funnel at 12.5 s)"]
+    assert texts[0].startswith("CNL-FC: ") and texts[0].endswith(" at 20 s")
+    assert texts[1].startswith("CNL (failed: left_funnel at 12.5 s): ")
 
 
 def test_hull_of_the_paper_triangle(paper):

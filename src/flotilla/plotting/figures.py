@@ -235,14 +235,16 @@ def fig05_tracking(results, agent: int = 1, window=STARTUP):
 
 
 def fig06_error_funnel(results, agent: int = 1, zoom=ERROR_ZOOM):
-    """Fig. 6: tracking error e_1 of the agent (x, y, psi) inside the funnel +-m(t) (black),
-    full horizon (left) and ``zoom`` (right, y scaled to the errors)."""
+    """Fig. 6: tracking error e_1 of the agent (x, y, psi) inside the funnel +-m(t) (black):
+    full horizon (left), ``zoom`` (middle) and the rest of the run after it (right); the
+    middle and right panels are scaled to the errors, so the funnel may lie off-scale."""
     runs = c.as_runs(results)
+    end = _duration(runs)
     with c.style():
-        fig, axes = c.new_figure(c.PAGE_WIDTH, 4.6, 3, 2, sharex="col")
+        fig, axes = c.new_figure(c.PAGE_WIDTH, 4.6, 3, 3, sharex="col")
         for row, ax_name in enumerate(("x", "y", "psi")):
             sym, unit = c.AXIS_SYMBOLS[ax_name], c.AXIS_UNITS[ax_name]
-            for col, win in enumerate((None, zoom)):
+            for col, win in enumerate((None, zoom, (zoom[1], end))):
                 ax = axes[row, col]
                 t0, t1 = (None, None) if win is None else win
                 lo, hi = np.inf, -np.inf
@@ -256,17 +258,19 @@ def fig06_error_funnel(results, agent: int = 1, zoom=ERROR_ZOOM):
                 tt, mm = c.series(ref, "funnel", t0, t1)
                 ax.plot(tt, mm, color=REF, lw=0.9, label="$\\pm m(t)$")
                 ax.plot(tt, -mm, color=REF, lw=0.9)
-                if win is not None and np.isfinite(lo):
-                    pad = 0.1 * max(hi - lo, 1e-6)
-                    ax.set_ylim(lo - pad, hi + pad)
-                    ax.set_xlim(*win)
+                if win is not None:
+                    if np.isfinite(lo):
+                        pad = 0.1 * max(hi - lo, 1e-6)
+                        ax.set_ylim(lo - pad, hi + pad)
+                    ax.set_xlim(win[0], max(win[1], win[0] + 1e-9))
                 else:
                     _time_axis(ax, ref)
                 ax.set_ylabel(f"$e_{{1{agent},{sym}}}$ [{unit}]")
-        axes[0, 0].set_title(f"agent {agent}: tracking error $e_{{1{agent}}}$ and funnel")
+        axes[0, 0].set_title(f"agent {agent}: error $e_{{1{agent}}}$ in the funnel")
         axes[0, 1].set_title(f"zoom {zoom[0]:g}-{zoom[1]:g} s")
-        axes[0, 0].legend(loc="upper right", fontsize=6.5)
-        for col in range(2):
+        axes[0, 2].set_title(f"{zoom[1]:g}-{end:g} s (funnel off-scale)")
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=4)
+        for col in range(3):
             axes[-1, col].set_xlabel(TIME_LABEL)
     return fig
 
@@ -278,15 +282,14 @@ def _index_figure(runs, agent, names, title, ylabels):
             for m, ds in runs.items():
                 c.check_agent(ds, agent)
                 tt, y = c.series(ds, name, agent=agent)
-                ax.plot(tt, y, color=c.colour(m), label=c.label(m, ds))
-                if tt.size:
-                    ax.annotate(f"{y[-1]:.4g}", (tt[-1], y[-1]), textcoords="offset points",
-                                xytext=(-2, 2), ha="right", fontsize=6, color=c.colour(m))
+                final = f": {y[-1]:.4g} at {tt[-1]:.0f} s" if tt.size else ""
+                ax.plot(tt, y, color=c.colour(m), label=c.label(m, ds) + final)
             ax.set_ylabel(ylab)
             ax.set_yscale("log")
             ax.set_xlim(0.0, _duration(runs))
         axes[0, 0].set_title(title)
-        axes[0, 0].legend(loc="lower right", fontsize=6.5)
+        for ax in axes[:, 0]:
+            ax.legend(loc="lower right", fontsize=6.0)
         axes[-1, 0].set_xlabel(TIME_LABEL)
     return fig
 
@@ -318,7 +321,8 @@ def _three_rows(runs, agent, name, symbols, units, title, height=4.0, window=Non
             ax.set_ylabel(f"${symbols[j]}$ [{units[j]}]")
             ax.set_xlim(*(window if window is not None else (0.0, _duration(runs))))
         axes[0, 0].set_title(title + methods_note)
-        axes[0, 0].legend(loc="upper right", fontsize=6.5)
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center",
+                   ncol=2, fontsize=6.5)
         axes[-1, 0].set_xlabel(TIME_LABEL)
     return fig, axes
 
@@ -388,22 +392,27 @@ def fig11_learning_index(results, agent: int = 1):
 
 def fig12_prediction_error(results, agent: int = 1, zoom=CHI_ZOOM):
     """Fig. 12: prediction error chi_1 = nu_1 - nu_hat_1 of the agent, CNL-FC vs CNL (the
-    paper's caption), with an inset on ``zoom``."""
+    paper's caption): full horizon (left) and ``zoom`` (right; the paper's inset, placed
+    beside the axes so that it hides no data)."""
     runs = c.select(c.as_runs(results), ("CNL-FC", "CNL"))
-    sym = [f"\\chi_{{{agent},{k}}}" for k in ("u", "v", "r")]
-    fig, axes = _three_rows(runs, agent, "prediction_error", sym, c.BODY_UNITS,
-                            f"agent {agent}: prediction error $\\chi_{{{agent}}}$", height=4.4)
     with c.style():
-        for j, ax in enumerate(axes[:, 0]):
-            ins = ax.inset_axes([0.5, 0.5, 0.48, 0.46])
+        fig, axes = c.new_figure(c.PAGE_WIDTH, 4.0, 3, 2, sharex="col")
+        for j in range(3):
             axis = ("x", "y", "psi")[j]
-            for m, ds in runs.items():
-                tt, y = c.series(ds, "prediction_error", *zoom, agent=agent, axis=axis)
-                ins.plot(tt, y, color=c.colour(m), lw=0.8)
-            ins.set_xlim(*zoom)
-            ins.tick_params(labelsize=5.5)
-            ins.grid(True, lw=0.3)
-        axes[0, 0].legend(loc="lower left", fontsize=6.5)
+            for col, win in enumerate((None, zoom)):
+                ax = axes[j, col]
+                t0, t1 = (None, None) if win is None else win
+                for m, ds in runs.items():
+                    c.check_agent(ds, agent)
+                    tt, y = c.series(ds, "prediction_error", t0, t1, agent=agent, axis=axis)
+                    ax.plot(tt, y, color=c.colour(m), label=c.label(m, ds))
+                ax.set_xlim(*(win if win is not None else (0.0, _duration(runs))))
+                ax.set_ylabel(f"$\\chi_{{{agent},{c.BODY_SYMBOLS[j]}}}$ [{c.BODY_UNITS[j]}]")
+        axes[0, 0].set_title(f"agent {agent}: prediction error $\\chi_{{{agent}}}$")
+        axes[0, 1].set_title(f"{zoom[0]:g}-{zoom[1]:g} s")
+        axes[0, 0].legend(loc="lower right", fontsize=6.5)
+        for col in range(2):
+            axes[-1, col].set_xlabel(TIME_LABEL)
     return fig
 
 
@@ -454,6 +463,7 @@ CAPTIONS = {
     9: "Control input mu_1 under the three methods (paper Fig. 9)",
     10: "f_1 and its estimate W^T phi under CNL-FC and NNL (paper Fig. 10)",
     11: "Learning performance indexes J_f1 (IAE, ITAE) under CNL-FC and NNL (paper Fig. 11)",
-    12: "Prediction error chi_1 under CNL-FC and CNL, with the first 50 s inset (paper Fig. 12)",
+    12: "Prediction error chi_1 under CNL-FC and CNL, with the first 50 s beside it (paper "
+        "Fig. 12)",
     13: "Norm of the NN weights ||W_1|| under CNL-FC and NNL (paper Fig. 13)",
 }

@@ -188,3 +188,17 @@ def test_save_figures(paper_datasets, tmp_path):
     assert [p.name for p in paths] == ["fig02.png", "fig02.pdf", "fig13.png", "fig13.pdf"]
     assert all(p.stat().st_size > 1000 for p in paths)
     assert paths[0].read_bytes()[:4] == b"\x89PNG" and paths[1].read_bytes()[:4] == b"%PDF"
+
+
+def test_one_agent_scenario(paper, tmp_path):
+    """A one-agent run: every figure but fig. 4 (no pairs), which says why."""
+    import flotilla
+
+    one = flotilla.parse_scenario(
+        '[simulation]\nduration = 3.0\n[formation]\noffsets = [[30.0, 0.0]]\n'
+        '[initial]\npose = [[200.0, 140.0, 0.0]]\n')
+    ds = flotilla.simulate(one).dataset
+    with pytest.raises(ResultError, match="at least two agents"):
+        plotting.fig04_inter_agent_distances(ds)
+    paths = plotting.save_figures(ds, tmp_path, formats=("png",))
+    assert [p.stem for p in paths] == [f"fig{n:02d}" for n in range(2, 14) if n != 4]

@@ -146,8 +146,8 @@ def _write_figures(runs: dict, out: Path):
                 "(pip install 'flotilla[plot]', then flotilla plot on this folder).")
         print(f"warning: {note}", file=sys.stderr)
         return (), note
-    save_figures(runs, out)
-    return tuple(FIGURES), None
+    written = save_figures(runs, out)
+    return tuple(n for n in FIGURES if out / f"fig{n:02d}.png" in written), None
 
 
 def _load_runs(path: Path) -> dict:

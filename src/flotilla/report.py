@@ -243,14 +243,25 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                         verdict))
     if fc is not None:
         band = fc["settle_band"]
-        first = _first_settled(datasets["CNL-FC"], agent, band) if "CNL-FC" in datasets else None
+        ds_fc = datasets.get("CNL-FC")
+        first = _first_settled(ds_fc, agent, band) if ds_fc is not None else None
         settle = fc["settling_time"][a0]
-        rows.append(Row("CNL-FC e_11 convergence [s]", f"near zero within ~{PAPER_CONVERGENCE_TIME:g}",
-                        f"{_g(first)} (first), {_g(settle)} (for good)",
-                        f"times at which every |e_11| component is <= {band:g} (m, m, rad): first "
-                        "reached (saved samples) and held to the end (every step; n/a: not "
-                        "held)" + (f"; {'agrees' if first is not None and first <= PAPER_CONVERGENCE_TIME + 1 else 'slower than the paper'}"
-                                   if first is not None else "")))
+        reason = (f"times at which every |e_11| component is <= {band:g} (m, m, rad): first "
+                  "reached (saved samples) and held to the end (every step; n/a: never held)")
+        if first is not None:
+            reason += ("; agrees" if first <= PAPER_CONVERGENCE_TIME else
+                       "; slower than the paper")
+            t = ds_fc["time"].values
+            later = t > first
+            if later.any():
+                e = np.abs(ds_fc["tracking_error"].sel(agent=agent).values[later])
+                k, j = np.unravel_index(np.argmax(e), e.shape)
+                reason += (f". After {first:g} s the largest component is {e[k, j]:.3g} "
+                           f"{UNITS[j]} ({AXES[j]}, at {t[later][k]:.1f} s"
+                           f"{', avoidance' if _in_windows(t[later][k], windows) else ''})")
+        rows.append(Row("CNL-FC e_11 convergence [s]",
+                        f"near zero within ~{PAPER_CONVERGENCE_TIME:g}",
+                        f"{_g(first)} (first), {_g(settle)} (for good)", reason))
 
     # Learning indexes (Fig. 11).
     for method, (p_iae, p_itae) in PAPER_LEARNING.items():

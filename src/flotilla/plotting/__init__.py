@@ -26,13 +26,16 @@ def save_figures(results, out_dir, agent: int = 1, formats=("png", "pdf"),
                  numbers=None) -> list[Path]:
     """Write ``figNN.<format>`` for each figure number (default 2-13) into ``out_dir``.
 
-    Returns the paths written, in order.
+    Returns the paths written, in order (fig. 4 is skipped for a single agent).
     """
     runs = as_runs(results)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    n_agents = max(ds.sizes["agent"] for ds in runs.values())
     for num in (FIGURES if numbers is None else numbers):
+        if num == 4 and n_agents < 2:
+            continue  # no pairs to draw
         fig = FIGURES[num](runs, agent=agent)
         for k, fmt in enumerate(formats):
             path = out / f"fig{num:02d}.{fmt}"

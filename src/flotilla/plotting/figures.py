@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ResultError
 from . import _common as c
 from ._common import TIME_LABEL
 
@@ -148,6 +149,8 @@ def fig04_inter_agent_distances(results, agent: int = 1, method: str | None = No
     runs = c.as_runs(results)
     method, ds = c.main_run(runs, method)
     c.check_agent(ds, agent)
+    if ds.sizes["agent"] < 2:
+        raise ResultError(method, "fig. 4 needs at least two agents")
     with c.style():
         fig, axes = c.new_figure(c.COLUMN_WIDTH, 3.6, 2, 1, sharex=True)
         t = ds["time"].values

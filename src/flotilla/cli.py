@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import ScenarioError
+from .errors import ArgumentError, ScenarioError
 from .params import METHODS
 
 EXIT_OK, EXIT_INPUT, EXIT_FAILED, EXIT_OUTPUT = 0, 2, 3, 4
@@ -75,6 +75,12 @@ def cmd_check(args) -> int:
 def cmd_run(args) -> int:
     scenario = _load(args.scenario, args.duration)
     method = args.method or scenario.method
+    if args.save_interval is not None:
+        scenario = scenario.with_value("simulation.save_interval", args.save_interval)
+    if args.seeds is not None:
+        return _run_seeds(args, scenario, method)
+    if args.metrics_only:
+        raise ArgumentError("--metrics-only", True, "only with --seeds (a batch)")
     out = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{method}"
     result = _run_one(scenario, method, out, args.quiet)
     if result.failure is not None:
@@ -83,6 +89,55 @@ def cmd_run(args) -> int:
         return EXIT_FAILED
     if not args.quiet:
         print(f"{method}: completed in {result.metrics['wall_time_s']:.1f} s; results in {out}")
+    return EXIT_OK
+
+
+def _run_seeds(args, scenario, method) -> int:
+    """``flotilla run --seeds``: one batch of seeded initial poses into one result folder."""
+    from .batch import parse_seeds, simulate_batch
+
+    seeds = parse_seeds(args.seeds)
+    out = (Path(args.out) if args.out else
+           Path("results") / f"{scenario.name}-{method}-seeds-{args.seeds.replace(':', '-')}")
+    label = f"{scenario.name} {method} x{len(seeds)}"
+    update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
+    try:
+        batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,
+                               threads=args.threads, progress=update)
+    finally:
+        close()
+    batch.save(out)
+    kinds = batch.to_json()["failure_kinds"]
+    if batch.n_failed:
+        print(f"flotilla: {batch.n_failed} of {len(seeds)} runs failed ("
+              + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())) + f"); results in {out}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        print(f"{method}: {len(seeds)} runs completed in {batch.info['wall_time_s']:.1f} s on "
+              f"{batch.info['threads']} threads; results in {out}")
+    return EXIT_OK
+
+
+def _apply_threads(args) -> None:
+    if getattr(args, "threads", None) is not None:
+        from .batch import set_threads
+
+        set_threads(args.threads)
+
+
+def cmd_fleet(args) -> int:
+    from .fleet import fleet_scenario
+
+    scenario = fleet_scenario(args.n, args.spacing, seed=args.seed, duration=args.duration,
+                              obstacles=not args.no_obstacles)
+    out = Path(args.out)
+    if out.parent != Path(""):
+        out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(scenario.text)
+    if not args.quiet:
+        print(f"{out}: {scenario.n_agents} agents on a {args.spacing:g} m lattice, "
+              f"{len(scenario.obstacles)} obstacles, {args.duration:g} s")
     return EXIT_OK
 
 
@@ -137,6 +192,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default results/NAME-METHOD)")
     p.add_argument("--duration", type=float, help="override simulation.duration (s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--seeds", metavar="A:B",
+                   help="run a batch, one run per seed of random initial poses (A:B = A..B-1, "
+                        "A:B:S, or a list 1,5,9) into one result with a scenario dimension")
+    p.add_argument("--threads", type=int, metavar="N",
+                   help="threads for a batch (default NUMBA_NUM_THREADS, else the CPU cores)")
+    p.add_argument("--save-interval", type=float, metavar="S",
+                   help="override simulation.save_interval (s)")
+    p.add_argument("--metrics-only", action="store_true",
+                   help="with --seeds: keep only the metrics and initial poses, no time series")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("paper", help="reproduce the paper: CNL-FC, CNL and NNL",
@@ -149,6 +213,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit with code 3 if any method's run failed")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("fleet", help="write a scenario of a large lattice fleet",
+                       description="Write a scenario TOML of N agents on a square lattice with "
+                       "the paper's obstacles scaled to the fleet (flotilla.fleet).")
+    p.add_argument("n", type=int, help="number of agents (1..100000)")
+    p.add_argument("--spacing", type=float, default=20.0,
+                   help="lattice spacing in m, > 2 R_s = 10 m (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial jitter (default 0)")
+    p.add_argument("--duration", type=float, default=100.0,
+                   help="simulation.duration in s (default 100)")
+    p.add_argument("--no-obstacles", action="store_true", help="no obstacles")
+    p.add_argument("--out", required=True, help="the TOML file to write")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description="Validate a scenario file; exit 0 if valid, 2 if not.")
@@ -163,7 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flotilla: error: --duration = {args.duration}: must be > 0", file=sys.stderr)
         return EXIT_INPUT
     try:
+        _apply_threads(args)
         return args.func(args)
+    except ArgumentError as exc:
+        print(f"flotilla: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     except ScenarioError as exc:
         print(f"flotilla: invalid scenario: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -42,6 +42,21 @@ class ScenarioError(FlotillaError, ValueError):
         super().__init__(f"{self.file}: {key} = {shown}: {allowed}")
 
 
+class ArgumentError(FlotillaError, ValueError):
+    """A function or command-line argument that is not a scenario value is out of range
+    (a seed range, a thread count, a fleet size). The message names the argument, the value
+    and what is allowed."""
+
+    def __init__(self, name: str, value: object, allowed: str):
+        self.name = name
+        self.value = value
+        self.allowed = allowed
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        super().__init__(f"{name} = {shown}: {allowed}")
+
+
 FAILURE_KINDS = ("left_funnel", "entered_obstacle", "vsp_stalled", "diverged")
 
 

@@ -1,0 +1,527 @@
+"""Batches: many scenarios of one shape in one compiled call, parallel over cores.
+
+:func:`simulate_batch` runs B scenarios that share their shape (number of agents, obstacles
+and RBF nodes, dt, duration, save interval) and may differ in every value (initial poses,
+gains, obstacles, method). Each scenario's :class:`~flotilla.params.Params`,
+:class:`~flotilla.params.Watch` and :class:`~flotilla.simulate.Monitor` fields are stacked on
+a leading *scenario* axis; the compiled :func:`run_batch_chunk` advances every scenario that is
+still running by one chunk of steps, one scenario per thread (``numba.prange``), through the
+same :func:`~flotilla.simulate.run_chunk` a single run uses. So a scenario of a batch follows
+exactly the arithmetic of the same scenario run alone (the tests check bit-identity), each
+scenario carries its own failure status, and one that fails only stops itself.
+
+Memory: a full record costs about 36 float64 per agent and saved sample (14 MB for one 500 s
+paper run saved every 0.1 s, 0.9 GB for 64). ``save_interval`` thins the record and
+``record=False`` keeps only the metrics (and the initial poses).
+
+Threads: ``threads=None`` uses Numba's current thread count, which defaults to the
+``NUMBA_NUM_THREADS`` environment variable or else the number of CPU cores; ``threads=n``
+sets it (``1 <= n <= NUMBA_NUM_THREADS``) for the call only. Results do not depend on it.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time as _time
+from pathlib import Path
+from typing import Callable, Iterable, NamedTuple, Sequence
+
+import numba
+import numpy as np
+import xarray as xr
+from numba import njit, prange
+
+from .errors import ArgumentError, FailureEvent, ScenarioError
+from .params import Params, Watch
+from .scenario import Scenario, from_dict, load_scenario
+from .simulate import (OK, Monitor, RawRun, Record, failure_event, initial_record, initial_state,
+                       new_monitor, run_chunk)
+from .state import unpack
+
+#: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
+#: failure fields); list-valued metrics stay in ``metrics.json``.
+TABLE_COLUMNS = ("status", "method", "simulated_time", "steps", "min_inter_agent_distance",
+                 "min_inter_agent_time", "tracking_iae_mean", "tracking_itae_mean",
+                 "learning_iae_mean", "learning_itae_mean", "funnel_margin", "saved_samples",
+                 "wall_time_s")
+
+
+# ---------------------------------------------------------------------------------------------
+# Stacking: one NamedTuple whose fields carry a leading scenario axis
+# ---------------------------------------------------------------------------------------------
+
+def _stack(items: Sequence[NamedTuple], kind: type, names: dict, sources: Sequence[str]):
+    fields = []
+    for f in kind._fields:
+        values = [np.asarray(getattr(it, f)) for it in items]
+        for b, v in enumerate(values):
+            if v.shape != values[0].shape:
+                key = names.get(f, f)
+                raise ScenarioError(sources[b], key, f"<shape {v.shape}>",
+                                    f"shape {values[0].shape} as in scenario 0 (a batch needs "
+                                    "scenarios of one shape)")
+        fields.append(np.ascontiguousarray(np.stack(values)))
+    return kind(*fields)
+
+
+#: The scenario key behind a Params / Watch field whose shape can differ between scenarios.
+_SHAPE_KEYS = {"offsets": "formation.offsets", "obstacles": "obstacle",
+               "rbf_centres": "rbf.nodes", "grid_lo": "rbf.nodes", "grid_hi": "rbf.nodes"}
+
+
+def stack_params(params: Sequence[Params], sources: Sequence[str] | None = None) -> Params:
+    """Params of B scenarios as one Params whose fields have a leading scenario axis."""
+    return _stack(params, Params, _SHAPE_KEYS, sources or ["<scenario>"] * len(params))
+
+
+def stack_watch(watches: Sequence[Watch], sources: Sequence[str] | None = None) -> Watch:
+    """Watch of B scenarios stacked on a leading scenario axis."""
+    return _stack(watches, Watch, _SHAPE_KEYS, sources or ["<scenario>"] * len(watches))
+
+
+@njit(cache=True)
+def params_at(P, b):
+    """Scenario b of stacked Params (views, no copy)."""
+    return Params(P.mass[b], P.damp_lin[b], P.damp_quad[b], P.c1[b], P.c2[b], P.k_rep[b],
+                  P.r_safe[b], P.offsets[b], P.ref_position[b], P.ref_velocity[b],
+                  P.ref_heading[b], P.obstacles[b], P.saddle_remedy[b], P.saddle_gain[b],
+                  P.saddle_angle[b], P.funnel_kb[b], P.funnel_kl[b], P.funnel_kz[b], P.k1[b],
+                  P.kc1[b], P.kr[b], P.k2[b], P.kc2[b], P.lev_ka[b], P.lev_kb[b], P.k3[b],
+                  P.lx[b], P.kc3[b], P.lam[b], P.k4[b], P.composite[b], P.rbf_centres[b],
+                  P.rbf_width[b])
+
+
+@njit(cache=True)
+def watch_at(W, b):
+    """Scenario b of a stacked Watch."""
+    return Watch(W.stall_speed[b], W.stall_time[b], W.stall_ends_run[b], W.transient[b],
+                 W.settle_band[b], W.grid_lo[b], W.grid_hi[b])
+
+
+@njit(cache=True)
+def monitor_at(M, b):
+    """Scenario b of a stacked Monitor (views: the loop's updates land in M)."""
+    return Monitor(M.min_obstacle[b], M.min_obstacle_agent[b], M.min_pair[b],
+                   M.min_pair_agents[b], M.min_pair_time[b], M.error_min[b], M.error_max[b],
+                   M.last_unsettled[b], M.funnel_margin[b], M.grid_out_time[b],
+                   M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b])
+
+
+def _at(stacked: NamedTuple, b: int) -> NamedTuple:
+    """Python-side views of scenario b (scalars come out as NumPy scalars)."""
+    return type(stacked)(*[f[b] for f in stacked])
+
+
+@njit(cache=True)
+def copy_sample(rec, b, j, r, i):
+    """rec[b, j] = r[i] for every field of a Record (rec has the scenario axis)."""
+    rec.time[b, j] = r.time[i]
+    rec.pose[b, j] = r.pose[i]
+    rec.velocity[b, j] = r.velocity[i]
+    rec.desired_pose[b, j] = r.desired_pose[i]
+    rec.tracking_error[b, j] = r.tracking_error[i]
+    rec.funnel[b, j] = r.funnel[i]
+    rec.control[b, j] = r.control[i]
+    rec.virtual_control[b, j] = r.virtual_control[i]
+    rec.vsp_position[b, j] = r.vsp_position[i]
+    rec.vsp_velocity[b, j] = r.vsp_velocity[i]
+    rec.f[b, j] = r.f[i]
+    rec.f_estimate[b, j] = r.f_estimate[i]
+    rec.prediction_error[b, j] = r.prediction_error[i]
+    rec.weight_norm[b, j] = r.weight_norm[i]
+    rec.integrals[b, j] = r.integrals[i]
+
+
+@njit(parallel=True, cache=True)
+def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, agent, axis,
+                    t_event, active, rec, n_saved):
+    """Advance every running scenario b (code[b] == OK, steps[b] < n_total) by up to n_steps
+    RK4 steps from its own step count, one scenario per thread.
+
+    Mutates X (B, S) states, steps (B,), the stacked monitors M, the event arrays code, agent,
+    axis, t_event (B,), active (B, n_total) obstacle flags, and rec (a Record with arrays
+    (B, n_grid, ...)) with n_saved (B,) samples each. Only samples on the save grid (step
+    index a multiple of save_every) are kept; the extra last-good-state sample that
+    :func:`~flotilla.simulate.run_chunk` appends after a failure is not.
+    """
+    cap = rec.time.shape[1]
+    for b in prange(X.shape[0]):
+        if code[b] != OK or steps[b] >= n_total:
+            continue
+        k0 = steps[b]
+        n = min(n_steps, n_total - k0)
+        x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every,
+                                                    params_at(P, b), watch_at(W, b),
+                                                    monitor_at(M, b))
+        X[b, :] = x
+        steps[b] = k0 + done
+        active[b, k0:k0 + done] = act
+        m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
+        j0 = n_saved[b]
+        for i in range(min(m, cap - j0)):
+            copy_sample(rec, b, j0 + i, r, i)
+        n_saved[b] = min(j0 + m, cap)
+        code[b] = c
+        agent[b] = a
+        axis[b] = ax
+        t_event[b] = t_ev
+
+
+# ---------------------------------------------------------------------------------------------
+# Seeds, threads
+# ---------------------------------------------------------------------------------------------
+
+def with_seed(scenario: Scenario, seed: int) -> Scenario:
+    """The scenario with its initial poses drawn from ``seed`` (``initial.pose`` dropped,
+    ``initial.seed = seed``; see :func:`flotilla.scenario.random_initial_poses`, with
+    ``initial.spread`` and 2 R_s separation). VSP positions and velocities given in the file
+    are kept."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise ArgumentError("seed", seed, "an integer in [0, 2**63)")
+    data = copy.deepcopy(scenario.given)
+    ini = data.setdefault("initial", {})
+    ini.pop("pose", None)
+    ini["seed"] = int(seed)
+    return from_dict(data, file=scenario.source, text=scenario.text, name=scenario.name)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``A:B`` (A..B-1), ``A:B:S`` (step S) or a comma list ``1,5,9``."""
+    allowed = "a range A:B (A < B), A:B:S, or a comma list of integers >= 0"
+    try:
+        if ":" in text:
+            parts = [int(x) for x in text.split(":")]
+            if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0):
+                raise ValueError
+            seeds = list(range(*parts))
+        else:
+            seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise ArgumentError("--seeds", text, allowed) from None
+    if not seeds or min(seeds) < 0 or max(seeds) >= 2**63 or len(set(seeds)) != len(seeds):
+        raise ArgumentError("--seeds", text, allowed + ", distinct")
+    return seeds
+
+
+def set_threads(threads: int | None) -> int:
+    """Set Numba's thread count for this thread (None: leave it); return the count in force."""
+    limit = numba.config.NUMBA_NUM_THREADS
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
+                or not 1 <= threads <= limit:
+            raise ArgumentError("threads", threads, f"an integer from 1 to NUMBA_NUM_THREADS = "
+                                f"{limit} (set that environment variable to allow more)")
+        numba.set_num_threads(int(threads))
+    return numba.get_num_threads()
+
+
+# ---------------------------------------------------------------------------------------------
+# The batch driver and its result
+# ---------------------------------------------------------------------------------------------
+
+class BatchResult:
+    """B runs: ``dataset`` (xarray, leading ``scenario`` dimension, ``seed`` coordinate),
+    ``metrics`` (one metrics.json dict per scenario, as :func:`flotilla.simulate` gives),
+    ``failures`` (FailureEvent or None per scenario) and ``table`` (pandas, one row per
+    scenario)."""
+
+    def __init__(self, dataset: xr.Dataset, metrics: list[dict],
+                 failures: list[FailureEvent | None], info: dict):
+        self.dataset = dataset
+        self.metrics = metrics
+        self.failures = failures
+        self.info = info
+
+    @property
+    def seeds(self) -> list[int]:
+        return [int(s) for s in self.dataset.seed.values]
+
+    @property
+    def n_failed(self) -> int:
+        return sum(f is not None for f in self.failures)
+
+    @property
+    def table(self):
+        """pandas DataFrame of the scalar metrics, one row per scenario (metrics.csv)."""
+        import pandas as pd
+
+        return pd.DataFrame(table_rows(self.metrics)).set_index("scenario")
+
+    def to_json(self) -> dict:
+        """The content of the batch ``metrics.json`` (``docs/results.md``)."""
+        kinds: dict[str, int] = {}
+        for f in self.failures:
+            if f is not None:
+                kinds[f.kind] = kinds.get(f.kind, 0) + 1
+        return {"format": "flotilla-batch", **self.info,
+                "n_scenarios": len(self.metrics), "seeds": self.seeds,
+                "completed": len(self.metrics) - self.n_failed, "failed": self.n_failed,
+                "failure_kinds": kinds, "scenarios": self.metrics}
+
+    def save(self, out_dir: str | Path) -> Path:
+        """Write ``result.nc``, ``metrics.json`` and ``metrics.csv`` into ``out_dir``, each
+        through a temporary file and a rename."""
+        from .results import _atomic_write
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
+            path, engine="netcdf4", format="NETCDF4"))
+        text = json.dumps(self.to_json(), indent=2, allow_nan=False)
+        _atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
+        _atomic_write(out / "metrics.csv", lambda path: self.table.to_csv(path))
+        return out
+
+    def __repr__(self) -> str:
+        return (f"BatchResult(scenarios={len(self.metrics)}, failed={self.n_failed}, "
+                f"threads={self.info['threads']})")
+
+
+def table_rows(metrics: list[dict]) -> list[dict]:
+    """Flat rows (scalars only) of per-scenario metrics dicts."""
+    rows = []
+    for b, m in enumerate(metrics):
+        f = m["failure"] or {}
+        row = {"scenario": b, "seed": m["seed"]}
+        for c in TABLE_COLUMNS:
+            row[c] = m[c]
+        row.update(failure_kind=f.get("kind"), failure_agent=f.get("agent"),
+                   failure_axis=f.get("axis"), failure_time=f.get("time"))
+        for k, d in enumerate(m["min_distance_to_obstacle_centre"]):
+            row[f"min_distance_to_obstacle_centre_{k + 1}"] = d
+        rows.append(row)
+    return rows
+
+
+def _scenarios(scenarios, seeds, method) -> tuple[list[Scenario], list[int]]:
+    if isinstance(scenarios, (str, Path, Scenario)):
+        base = scenarios if isinstance(scenarios, Scenario) else load_scenario(scenarios)
+        if seeds is None:
+            raise ArgumentError("seeds", None, "a list of seeds when one scenario is given "
+                                "(or pass a list of scenarios)")
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ArgumentError("seeds", seeds, "at least one seed")
+        if method is not None:
+            base = base.with_method(method)
+        out = [with_seed(base, s) for s in seeds]
+        return out, seeds
+    out = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenarios]
+    if not out:
+        raise ArgumentError("scenarios", [], "at least one scenario")
+    if seeds is not None:
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != len(out):
+            raise ArgumentError("seeds", f"<{len(seeds)} seeds>",
+                                f"one seed per scenario ({len(out)})")
+        out = [with_seed(s, seed) for s, seed in zip(out, seeds)]
+    else:
+        seeds = [-1 if "pose" in s.given.get("initial", {}) else int(s["initial"]["seed"])
+                 for s in out]
+    if method is not None:
+        out = [s.with_method(method) for s in out]
+    return out, seeds
+
+
+def _common(scenarios: list[Scenario], key: str) -> float:
+    section, _, name = key.partition(".")
+    v0 = scenarios[0][section][name]
+    for s in scenarios[1:]:
+        if s[section][name] != v0:
+            raise ScenarioError(s.source, key, s[section][name],
+                                f"{v0!r} as in scenario 0 (a batch shares {key})")
+    return v0
+
+
+def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str | None = None,
+                   record: bool = True, save_interval: float | None = None,
+                   threads: int | None = None,
+                   progress: Callable[[float, float], None] | None = None,
+                   chunk_steps: int = 2000) -> BatchResult:
+    """Run many scenarios of one shape in one compiled call, parallel over cores.
+
+    Parameters
+    ----------
+    scenarios : Scenario, path or bundled name, or a list of them
+        One scenario with ``seeds``: one run per seed, initial poses drawn by
+        :func:`with_seed`. A list: one run per scenario (with ``seeds``, one seed each).
+        All must share the number of agents, obstacles and RBF nodes, ``simulation.dt``,
+        ``simulation.duration`` and the save interval.
+    seeds : iterable of int, optional
+        Seeds for the initial poses (the ``seed`` coordinate of the result; -1 for a listed
+        scenario whose file gives ``initial.pose``).
+    method : str, optional
+        Override ``simulation.method`` for every scenario.
+    record : bool
+        False keeps only the metrics and the initial poses (no time series).
+    save_interval : float, optional
+        Override ``simulation.save_interval`` (s).
+    threads : int, optional
+        Numba threads for this call (default: the current count, ``NUMBA_NUM_THREADS`` or the
+        number of cores). The result does not depend on it.
+    progress : callable, optional
+        ``progress(t, T)`` at every chunk boundary, t = the least simulated time of the
+        scenarios still running.
+    chunk_steps : int
+        Steps per compiled call (between progress reports).
+
+    Failures are results: a scenario that fails stops at its event (recorded in its metrics,
+    ``status = "failed"``), the others go on.
+    """
+    from . import __version__
+    from .metrics import compute
+
+    start = _time.perf_counter()
+    scs, seeds = _scenarios(scenarios, seeds, method)
+    if save_interval is not None:
+        if not (isinstance(save_interval, (int, float)) and math.isfinite(save_interval)
+                and save_interval > 0):
+            raise ArgumentError("save_interval", save_interval, "a finite number > 0 (s)")
+        scs = [s.with_value("simulation.save_interval", float(save_interval)) for s in scs]
+    dt = _common(scs, "simulation.dt")
+    duration = _common(scs, "simulation.duration")
+    _common(scs, "simulation.save_interval")
+    sources = [s.source for s in scs]
+    pws = [s.params() for s in scs]
+    P = stack_params([pw[0] for pw in pws], sources)
+    W = stack_watch([pw[1] for pw in pws], sources)
+    B = len(scs)
+    n = scs[0].n_agents
+    n_total = int(round(duration / dt))
+    save_every = max(1, int(round(scs[0]["simulation"]["save_interval"] / dt)))
+    n_grid = n_total // save_every + 1 if record else 0
+    if not record:
+        save_every = n_total + 1  # run_chunk then saves nothing
+
+    inis = [s.initial() for s in scs]
+    X = np.ascontiguousarray(np.stack([
+        initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
+        for (p, _), ini in zip(pws, inis)]))
+    M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
+                  zip(*[new_monitor(n, P.obstacles.shape[1]) for _ in range(B)])])
+    rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
+                   for r0 in [_empty_record(n)] for f in Record._fields])
+    code = np.zeros(B, np.int64)
+    agent = np.full(B, -1, np.int64)
+    axis = np.full(B, -1, np.int64)
+    t_event = np.zeros(B)
+    steps = np.zeros(B, np.int64)
+    n_saved = np.zeros(B, np.int64)
+    active = np.zeros((B, n_total), np.bool_)
+    for b in range(B):
+        c, a, ax, _, r0 = initial_record(X[b], _at(P, b), _at(W, b), _at(M, b))
+        code[b], agent[b], axis[b] = c, a, ax
+        if record:
+            for f in Record._fields:
+                getattr(rec, f)[b, 0] = getattr(r0, f)[0]
+            n_saved[b] = 1
+
+    old_threads = numba.get_num_threads()
+    used = set_threads(threads)
+    try:
+        while np.any((code == OK) & (steps < n_total)):
+            run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
+                            agent, axis, t_event, active, rec, n_saved)
+            if progress is not None:
+                running = (code == OK) & (steps < n_total)
+                progress((steps[running].min() if running.any() else n_total) * dt,
+                         n_total * dt)
+    finally:
+        numba.set_num_threads(old_threads)
+    wall = _time.perf_counter() - start
+
+    metrics, failures = [], []
+    for b, s in enumerate(scs):
+        p = pws[b][0]
+        failure = (None if code[b] == OK else
+                   failure_event(int(code[b]), int(agent[b]), int(axis[b]),
+                                 float(t_event[b]), p))
+        k = int(steps[b])
+        recb = Record(*[f[b, :n_saved[b]] for f in rec])
+        integrals = unpack(X[b], n, p.rbf_centres.shape[0]).integrals.copy()
+        raw = RawRun(recb, _at(M, b), active[b, :k], failure, k, wall, X[b], integrals)
+        m = compute(raw, s, p, dt, "completed" if failure is None else "failed")
+        m["flotilla_version"] = __version__
+        m["seed"] = int(seeds[b])
+        metrics.append(m)
+        failures.append(failure)
+    info = {"flotilla_version": __version__, "threads": used, "wall_time_s": wall,
+            "duration": float(duration), "dt": float(dt), "n_agents": n,
+            "record": bool(record),
+            "save_interval": float(scs[0]["simulation"]["save_interval"]) if record else None}
+    ds = to_batch_dataset(rec, n_saved, scs, seeds, metrics, inis, save_every, dt, __version__)
+    return BatchResult(ds, metrics, failures, info)
+
+
+def _empty_record(n: int) -> Record:
+    z3 = np.zeros((1, n, 3))
+    return Record(np.zeros(1), z3, z3, z3, z3, np.zeros(1), z3, z3, np.zeros((1, n, 2)),
+                  np.zeros((1, n, 2)), z3, z3, z3, np.zeros((1, n)), np.zeros((1, n, 4)))
+
+
+def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: list[dict],
+                     inis: list[dict], save_every: int, dt: float, version: str) -> xr.Dataset:
+    """Labelled Dataset of a batch: the variables of a single result.nc with a leading
+    ``scenario`` dimension on a common ``time`` grid (NaN after a scenario's failure), plus
+    per-scenario ``seed``, ``status``, ``method``, failure fields, ``initial_pose`` and
+    ``scenario_data`` (the scenario as given, JSON)."""
+    from .results import INTEGRAL_COLUMNS, VARIABLES
+
+    B, n = len(scs), scs[0].n_agents
+    n_grid = rec.time.shape[1]
+    coords = {"scenario": ("scenario", np.arange(B), {"long_name": "scenario index"}),
+              "seed": ("scenario", np.asarray(seeds, np.int64),
+                       {"long_name": "seed of the initial poses (-1: poses given)"}),
+              # (j save_every) dt, computed as the loop computes sample times
+              "time": ("time", (np.arange(n_grid) * save_every) * dt,
+                       {"units": "s", "long_name": "time"}),
+              "agent": ("agent", np.arange(1, n + 1), {"long_name": "agent number (1-based)"}),
+              "axis": ("axis", ["x", "y", "psi"]), "xy": ("xy", ["x", "y"])}
+    data = {}
+    if n_grid:
+        for name, (dims, units, desc) in VARIABLES.items():
+            if name in INTEGRAL_COLUMNS:
+                values = rec.integrals[..., INTEGRAL_COLUMNS.index(name)]
+            else:
+                values = getattr(rec, name)
+            data[name] = (("scenario", "time") + dims, values,
+                          {"units": units, "description": desc})
+    fail = [m["failure"] or {} for m in metrics]
+    data.update({
+        "status": ("scenario", np.array([m["status"] for m in metrics], dtype=object),
+                   {"description": "completed or failed"}),
+        "method": ("scenario", np.array([s.method for s in scs], dtype=object),
+                   {"description": "controller variant"}),
+        "failure_kind": ("scenario", np.array([f.get("kind", "") for f in fail], dtype=object),
+                         {"description": "kind of the event that ended the run ('' if none)"}),
+        "failure_time": ("scenario", np.array([f.get("time", np.nan) for f in fail], float),
+                         {"units": "s", "description": "time of that event (NaN if none)"}),
+        "steps": ("scenario", np.array([m["steps"] for m in metrics], np.int64),
+                  {"description": "integration steps done"}),
+        "saved_samples": ("scenario", np.asarray(n_saved, np.int64),
+                          {"description": "samples of the time grid holding data"}),
+        "initial_pose": (("scenario", "agent", "axis"), np.stack([i["pose"] for i in inis]),
+                         {"units": "m, m, rad", "description": "initial AUV pose [x, y, psi]"}),
+        "scenario_data": ("scenario", np.array([json.dumps(s.given) for s in scs], dtype=object),
+                          {"description": "the scenario as given (JSON; defaults not filled)"}),
+    })
+    s0 = scs[0]
+    attrs = {
+        "title": "flotilla batch of formation-control runs",
+        "flotilla_version": version,
+        "scenario_name": s0.name,
+        "scenario_source": s0.source,
+        "scenario": s0.text or json.dumps(s0.given),
+        "obstacles": json.dumps([list(o) for o in s0.obstacles]),
+        "safety_radius": s0["planner"]["safety_radius"],
+        "offsets": json.dumps(s0["formation"]["offsets"]),
+        "note": "attributes describe scenario 0; scenario_data holds each scenario",
+        "Conventions": "CF-1.8",
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+__all__ = ["simulate_batch", "BatchResult", "with_seed", "parse_seeds", "set_threads",
+           "stack_params", "stack_watch", "run_batch_chunk"]

@@ -356,8 +356,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--twin-budget", type=float, default=None, metavar="S",
                     help="seconds the NumPy twin runs per case before scaling (default 20, "
                          "quick 3)")
+    ap.add_argument("--batch-duration", type=float, default=None, metavar="T",
+                    help="override the horizon of case b (s)")
     ap.add_argument("--fleet-duration", type=float, default=None, metavar="T",
                     help="override the horizon of case c (s)")
+    ap.add_argument("--paper-duration", type=float, default=None, metavar="T",
+                    help="override the horizon of case d (s)")
     ap.add_argument("--worker", nargs=2, metavar=("NAME", "ARGS"), help=argparse.SUPPRESS)
     return ap
 
@@ -374,8 +378,10 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     cfg = dict(QUICK if args.quick else FULL)
-    if args.fleet_duration is not None:
-        cfg["c_duration"] = args.fleet_duration
+    for key, value in (("b_duration", args.batch_duration), ("c_duration", args.fleet_duration),
+                       ("d_duration", args.paper_duration)):
+        if value is not None:
+            cfg[key] = value
     budget = args.twin_budget if args.twin_budget is not None else (3.0 if args.quick else 20.0)
     command = "python benchmarks/run.py " + " ".join(argv if argv is not None else sys.argv[1:])
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())

@@ -16,6 +16,7 @@ import textwrap
 
 import numpy as np
 import pytest
+import xarray as xr
 
 import flotilla
 from flotilla.batch import parse_seeds, set_threads, simulate_batch, with_seed
@@ -78,6 +79,10 @@ def test_batch_equals_single_runs_bit_for_bit(mixed, mixed_batch):
             assert mb[key] == value, (b, key)
         assert mb["saved_samples"] == k
         assert ds_b.status.values[b] == single.status
+        # the same scenario handed back as a single-run Result
+        one = mixed_batch.result(b)
+        xr.testing.assert_identical(one.dataset, ds.isel(time=np.flatnonzero(on_grid)))
+        assert one.failure == single.failure
         assert ds_b.method.values[b] == sc.method
     assert statuses == ["completed", "completed", "failed", "completed"]
     assert mixed_batch.failures[2].kind == "left_funnel"
@@ -115,6 +120,8 @@ def test_metrics_only_and_save_interval(mixed, mixed_batch):
     lean = simulate_batch(pick, record=False)
     thin = simulate_batch(pick, save_interval=0.5)
     assert "pose" not in lean.dataset and lean.dataset.sizes["time"] == 0
+    with pytest.raises(ArgumentError, match="record"):
+        lean.result(0)
     assert lean.dataset.initial_pose.shape == (2, 10, 3)
     np.testing.assert_array_equal(thin.dataset.time.values, [0.0, 0.5, 1.0])
     for m_lean, m_thin, m_full in zip(lean.metrics, thin.metrics,

@@ -228,11 +228,27 @@ class BatchResult:
     scenario)."""
 
     def __init__(self, dataset: xr.Dataset, metrics: list[dict],
-                 failures: list[FailureEvent | None], info: dict):
+                 failures: list[FailureEvent | None], info: dict,
+                 scenarios: list[Scenario] | None = None, records: list[Record] | None = None):
         self.dataset = dataset
         self.metrics = metrics
         self.failures = failures
         self.info = info
+        self.scenarios = scenarios
+        self._records = records
+
+    def result(self, b: int):
+        """Scenario b as a single-run :class:`~flotilla.results.Result` (the dataset and
+        metrics that ``flotilla.simulate`` gives for it, without the off-grid last good state
+        of a failed run, and with the batch's wall time)."""
+        from .results import Result, to_dataset
+
+        if self._records is None or self.scenarios is None:
+            raise ArgumentError("record", False, "a batch run with record=True")
+        m = self.metrics[b]
+        single = {k: v for k, v in m.items() if k != "seed"}
+        ds = to_dataset(self._records[b], self.scenarios[b], single, self.info["flotilla_version"])
+        return Result(ds, single, self.failures[b])
 
     @property
     def seeds(self) -> list[int]:
@@ -420,6 +436,9 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
 
     old_threads = numba.get_num_threads()
     used = set_threads(threads)
+    # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
+    # fails early then frees its thread for the others.
+    old_chunk = numba.set_parallel_chunksize(1)
     try:
         while np.any((code == OK) & (steps < n_total)):
             run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
@@ -429,6 +448,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                 progress((steps[running].min() if running.any() else n_total) * dt,
                          n_total * dt)
     finally:
+        numba.set_parallel_chunksize(old_chunk)
         numba.set_num_threads(old_threads)
     wall = _time.perf_counter() - start
 
@@ -452,7 +472,8 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
             "record": bool(record),
             "save_interval": float(scs[0]["simulation"]["save_interval"]) if record else None}
     ds = to_batch_dataset(rec, n_saved, scs, seeds, metrics, inis, save_every, dt, __version__)
-    return BatchResult(ds, metrics, failures, info)
+    records = [Record(*[f[b, :n_saved[b]] for f in rec]) for b in range(B)] if record else None
+    return BatchResult(ds, metrics, failures, info, scs, records)
 
 
 def _empty_record(n: int) -> Record:

@@ -107,6 +107,10 @@ def _run_seeds(args, scenario, method) -> int:
     finally:
         close()
     batch.save(out)
+    warned = sum(bool(m["warnings"]) for m in batch.metrics)
+    if warned:
+        print(f"warning: {label}: {warned} of {len(seeds)} runs have warnings (see "
+              f"{out / 'metrics.json'})", file=sys.stderr)
     kinds = batch.to_json()["failure_kinds"]
     if batch.n_failed:
         print(f"flotilla: {batch.n_failed} of {len(seeds)} runs failed ("

@@ -336,7 +336,11 @@ def markdown_table(rows) -> str:
 
 
 def notes(report) -> list[str]:
-    out = sorted({r["note"] for r in report["rows"] if r["note"]})
+    out = []
+    for r in report["rows"]:
+        note = f"{r['case']} ({r['what'].split(',')[0]}): {r['note']}" if r["note"] else ""
+        if note and note not in out:
+            out.append(note)
     s = report["summary"]
     if s.get("c_cost_exponent") is not None:
         out.append(f"fleet cost exponent (log time over log N, N >= 100): "

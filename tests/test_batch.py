@@ -247,3 +247,23 @@ def test_cli_rejects_bad_batch_arguments(tmp_path, capsys):
     assert "threads = 0" in capsys.readouterr().err
     assert main(["run", "paper", "--metrics-only", "--out", str(tmp_path)]) == 2
     assert not any(tmp_path.iterdir())
+
+
+def test_stop_ends_the_batch_at_a_chunk_boundary_with_status_interrupted(one_second):
+    calls = []
+
+    def stop():  # asked before every chunk: let two chunks run, then stop
+        calls.append(1)
+        return len(calls) > 2
+
+    scs = [with_seed(one_second, 0), with_seed(one_second, 1)]
+    batch = simulate_batch(scs, chunk_steps=20, stop=stop)
+    assert [m["status"] for m in batch.metrics] == ["interrupted", "interrupted"]
+    assert [m["simulated_time"] for m in batch.metrics] == pytest.approx([0.4, 0.4])
+    full = simulate_batch(scs, chunk_steps=20)
+    assert [m["status"] for m in full.metrics] == ["completed", "completed"]
+    # Up to the stop, the interrupted batch is the full one.
+    n = batch.dataset.sizes["time"]
+    a = batch.dataset["pose"].isel(time=slice(0, 5)).values
+    b = full.dataset["pose"].isel(time=slice(0, 5)).values
+    assert n >= 5 and np.array_equal(a, b)

@@ -355,7 +355,8 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                    record: bool = True, save_interval: float | None = None,
                    threads: int | None = None,
                    progress: Callable[[float, float], None] | None = None,
-                   chunk_steps: int = 2000) -> BatchResult:
+                   chunk_steps: int = 2000,
+                   stop: Callable[[], bool] | None = None) -> BatchResult:
     """Run many scenarios of one shape in one compiled call, parallel over cores.
 
     Parameters
@@ -382,6 +383,10 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         scenarios still running.
     chunk_steps : int
         Steps per compiled call (between progress reports).
+    stop : callable, optional
+        Polled at every chunk boundary (e.g. :class:`flotilla.interrupts.StopRequest`); True
+        ends the batch there: the scenarios still running get ``status = "interrupted"`` and
+        keep their results so far.
 
     Failures are results: a scenario that fails stops at its event (recorded in its metrics,
     ``status = "failed"``), the others go on.
@@ -439,8 +444,12 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
     # fails early then frees its thread for the others.
     old_chunk = numba.set_parallel_chunksize(1)
+    interrupted = False
     try:
         while np.any((code == OK) & (steps < n_total)):
+            if stop is not None and stop():
+                interrupted = True
+                break
             run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
                             agent, axis, t_event, active, rec, n_saved)
             if progress is not None:
@@ -462,7 +471,9 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         recb = Record(*[f[b, :n_saved[b]] for f in rec])
         integrals = unpack(X[b], n, p.rbf_centres.shape[0]).integrals.copy()
         raw = RawRun(recb, _at(M, b), active[b, :k], failure, k, wall, X[b], integrals)
-        m = compute(raw, s, p, dt, "completed" if failure is None else "failed")
+        status = ("failed" if failure is not None else
+                  "interrupted" if interrupted and k < n_total else "completed")
+        m = compute(raw, s, p, dt, status)
         m["flotilla_version"] = __version__
         m["seed"] = int(seeds[b])
         metrics.append(m)

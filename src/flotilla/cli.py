@@ -131,11 +131,16 @@ def _run_seeds(args, scenario, method) -> int:
     label = f"{scenario.name} {method} x{len(seeds)}"
     update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
     try:
-        batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,
-                               threads=args.threads, progress=update)
+        with StopRequest() as stop:
+            batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,
+                                   threads=args.threads, progress=update, stop=stop)
     finally:
         close()
     batch.save(out)
+    if stop.signum is not None:
+        print(f"flotilla: interrupted by {stop.name}; results so far in {out} (status "
+              f"'interrupted' for the runs not finished)", file=sys.stderr)
+        return stop.exit_code
     warned = sum(bool(m["warnings"]) for m in batch.metrics)
     if warned:
         print(f"warning: {label}: {warned} of {len(seeds)} runs have warnings (see "

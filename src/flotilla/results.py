@@ -93,10 +93,11 @@ def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,
              progress: Callable[[float, float], None] | None = None,
-             chunk_steps: int = 2000) -> Result:
+             chunk_steps: int = 2000, engine: str = "fast") -> Result:
     """Run a scenario (a :class:`Scenario`, a TOML path or a bundled name).
 
-    ``method`` overrides ``simulation.method``. Failures during the run are results: the
+    ``method`` overrides ``simulation.method``. ``engine`` is "fast" (default) or "clear" (the
+    readable reference loop), see :func:`flotilla.simulate.integrate`. Failures during the run are results: the
     returned :class:`Result` has ``status == "failed"`` and keeps everything up to the event.
     """
     from . import __version__
@@ -108,10 +109,11 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
         scenario = scenario.with_method(method)
     p, w = scenario.params()
     ini = scenario.initial()
-    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
+    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"],
+                       engine)
     sim = scenario["simulation"]
     raw = integrate(p, w, x0, sim["dt"], sim["duration"], sim["save_interval"], progress,
-                    chunk_steps)
+                    chunk_steps, engine)
     status = "completed" if raw.failure is None else "failed"
     metrics = compute(raw, scenario, p, sim["dt"], status)
     metrics["flotilla_version"] = __version__

@@ -341,9 +341,13 @@ def virtual_control_at(t, x, p):
     return out.nu_c.copy()
 
 
-def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
+def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity,
+                  engine: str = "fast") -> np.ndarray:
     """Flat state at t = 0 with the defaults of the core issue: psi_d = heading of the VSP
-    velocity, nu_e = nu_c(0), nu_g = 0, nu_hat = nu(0), W = 0, integrals = 0."""
+    velocity, nu_e = nu_c(0), nu_g = 0, nu_hat = nu(0), W = 0, integrals = 0.
+
+    ``engine`` ("fast" or "clear", see :func:`integrate`) computes nu_c(0), so that a run
+    compiles only the engine it uses."""
     n = p.offsets.shape[0]
     x, s = empty_state(n, p.rbf_centres.shape[0])
     s.pose[:] = pose
@@ -352,7 +356,12 @@ def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.n
     s.vsp_velocity[:] = vsp_velocity
     s.psi_d[:] = np.arctan2(vsp_velocity[:, 1], vsp_velocity[:, 0])
     s.nu_hat[:] = velocity
-    s.nu_e[:] = virtual_control_at(0.0, x, p)
+    if engine == "fast":
+        from .fast import prepare, virtual_control_fast
+        s.nu_e[:] = virtual_control_fast(0.0, x, prepare(p))
+    else:
+        _engine(engine, p)  # validates the name
+        s.nu_e[:] = virtual_control_at(0.0, x, p)
     return x
 
 
@@ -373,6 +382,16 @@ def failure_event(code: int, agent: int, axis: int, t: float, p: Params) -> Fail
     return FailureEvent(kind, a1, None, float(t), msg)
 
 
+def _engine(name: str, p: Params):
+    """(initial_record, run_chunk) functions of the engine ``name`` ("fast" or "clear")."""
+    if name == "clear":
+        return initial_record, run_chunk
+    if name == "fast":
+        from .fast import engine_functions
+        return engine_functions(p)
+    raise ValueError(f"engine = {name!r}: expected 'fast' or 'clear'")
+
+
 def _concat(records: list[Record]) -> Record:
     return Record(*[np.concatenate([getattr(r, f) for r in records]) for f in Record._fields])
 
@@ -390,16 +409,20 @@ class RawRun(NamedTuple):
 
 def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
               save_interval: float, progress: Callable[[float, float], None] | None = None,
-              chunk_steps: int = 2000) -> RawRun:
+              chunk_steps: int = 2000, engine: str = "fast") -> RawRun:
     """Run the compiled loop chunk by chunk from x0 for ``duration`` seconds.
 
-    ``progress(t, T)`` is called at every chunk boundary.
+    ``progress(t, T)`` is called at every chunk boundary. ``engine`` selects the chunk
+    function: "fast" (:func:`flotilla.fast.run_chunk_fast`, the default) or "clear"
+    (:func:`run_chunk`, the readable reference); both return the same records, monitors and
+    failure events (tests/test_fast.py states to what tolerance).
     """
     start = _time.perf_counter()
+    first_record, chunk = _engine(engine, p)
     n_total = int(round(duration / dt))
     save_every = max(1, int(round(save_interval / dt)))
     mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
-    code, agent, axis, _, rec0 = initial_record(x0, p, w, mon)
+    code, agent, axis, _, rec0 = first_record(x0, p, w, mon)
     records = [rec0]
     actives = []
     failure = None
@@ -409,7 +432,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
         failure = failure_event(code, agent, axis, 0.0, p)
     while failure is None and k < n_total:
         n = min(chunk_steps, n_total - k)
-        x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, p, w, mon)
+        x, done, code, agent, axis, t_ev, act, rec = chunk(x, k, n, dt, save_every, p, w, mon)
         records.append(rec)
         actives.append(act)
         k += done

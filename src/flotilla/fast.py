@@ -1,0 +1,1231 @@
+"""The fast engine: the closed loop of :mod:`flotilla.closed_loop` and the loop of
+:func:`flotilla.simulate.run_chunk`, restructured for speed with exact identities only.
+
+:func:`run_chunk_fast` returns what :func:`~flotilla.simulate.run_chunk` returns (same state
+layout, failure codes, monitors and records); ``tests/test_fast.py`` checks them against each
+other. The clear modules stay the readable statement of the equations; this module restates
+the same equations (each function names them) in the form that runs fast:
+
+* **VSP first.** The planner (q, p, psi_d; eqs. 42-47) does not depend on the vehicles, so the
+  four RK4 stages of every VSP are computed first (:func:`vsp_eval` per stage); then each agent
+  takes its whole RK4 step (:func:`agent_stage`, eqs. 48-54 and 41) with its data in cache. This
+  is the same RK4 step as the joint one: the stage values of an autonomous subsystem do not
+  depend on the rest of the state.
+* **Separable RBF.** When the centres are a tensor grid u-major (as
+  :func:`flotilla.learning.rbf.grid_centres` builds them) with the one width J of eq. 7,
+  phi_j = g_u(u) g_v(v) g_r(r) / sqrt(2 pi J) with per-axis Gaussians: 7 + 7 + 3 exponentials
+  instead of 147, and phi_a . phi_b = (g_u,a . g_u,b)(g_v,a . g_v,b)(g_r,a . g_r,b)/(2 pi J).
+  Other centres take the direct path (one exponential per node).
+* **Weight law linear in W (eq. 54).** W_dot = lam (phi g^T) - lam k4 W with g = e2 + c lx chi,
+  so every RK4 stage value is W_s = a_s W + sum_{r<s} b_sr lam phi_r g_r^T and the step end
+  W' = alpha W + sum_r beta_r lam phi_r g_r^T (:func:`weight_coefficients`). A stage needs
+  only W_s^T phi_s = a_s W^T phi_s + sum_r b_sr lam (phi_r . phi_s) g_r: no 147 x 3 matrix is
+  formed per stage, and W is written once per step.
+* **Cheaper exact forms.** atanh(x) = 0.5 log1p(2x/(1-x)) (no cancellation near 0) and
+  sig(x)^a = sign(x) exp(a log|x|) (0 at x = 0).
+* **No allocation in the step loop**: all buffers live in one :class:`Work` per chunk.
+* **Cell list** for the agent-agent repulsion (acts only within R_s, eq. 45) and for the
+  monitored minimum inter-agent distance once the fleet has ``cell_min`` agents or more
+  (:func:`repulsion_cells`, :func:`min_pair_cells`): O(N) work per evaluation instead of
+  O(N^2). Smaller fleets use the all-pairs loops (same order of sums as the clear code).
+
+What differs from the clear engine is the order of floating-point operations (and a few-ulp
+difference of exp/log forms), never a formula. ``docs/engine.md`` has the profile behind these
+choices and the measured differences.
+
+Precomputed argument of the compiled functions: ``fp = prepare(p)`` (:class:`FastParams`), plain
+arrays instead of the 33 fields of :class:`~flotilla.params.Params`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .simulate import (BOUNDARY_MARGIN, DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, SUBSTEPS,
+                       VSP_STALLED, new_record, truncate)
+
+#: Compiled with NumPy's error model: a float division by zero gives inf/NaN as in the clear
+#: code's array expressions (and no zero test per division), instead of raising.
+jit = njit(cache=True, error_model="numpy")
+
+# Indices of the scalars in FastParams.c.
+C1, C2, KREP, RSAFE, REMEDY, SGAIN, SANGLE, FKB, FKL, FKZ = range(10)
+K1, KC1, KR, K2, KC2, LKA, LKB, K3, LX, KC3, LAM, K4, COMP, WIDTH, SEP, CELLMIN = range(10, 26)
+KC3L = 26  # kc3 lx^kr (eq. 53)
+N_CONST = 27
+#: Length of an agent's vehicle vector: pose 3, nu 3, nu_e 3, nu_g 3, nu_hat 3, integrals 4.
+NV = 19
+#: Per-agent outputs: e1, nu_c, mu, f, W^T phi, chi (3 each).
+NO = 18
+#: Fleets with at least this many agents use the cell list (below it all-pairs is cheaper).
+CELL_MIN = 64
+
+
+class FastParams(NamedTuple):
+    """:class:`~flotilla.params.Params` as plain arrays for the fast engine (:func:`prepare`)."""
+
+    c: np.ndarray  #: (N_CONST,) scalars, indexed by the module constants C1, ..., CELLMIN
+    mass: np.ndarray  #: (3,) kg, kg, kg m^2
+    damp_lin: np.ndarray  #: (3,)
+    damp_quad: np.ndarray  #: (3,)
+    slot_offset: np.ndarray  #: (N, 2) R2(psi_r) l_i, m
+    ref_position: np.ndarray  #: (2,) q_r(0), m
+    ref_velocity: np.ndarray  #: (2,) p_r, m/s
+    obstacles: np.ndarray  #: (K, 3) [O_x, O_y, R_k], m
+    centres: np.ndarray  #: (P, 3) RBF centres
+    axis_u: np.ndarray  #: grid axes of the centres (u-major tensor grid), or length 0
+    axis_v: np.ndarray
+    axis_r: np.ndarray
+
+
+def grid_axes(centres):
+    """(axis_u, axis_v, axis_r) if ``centres`` is exactly the u-major tensor grid of three axes
+    (node (iu, iv, ir) at index (iu nv + iv) nr + ir), else None."""
+    centres = np.asarray(centres, dtype=np.float64)
+    n_p = centres.shape[0]
+    if n_p == 0:
+        return None
+    nr = 1
+    while nr < n_p and centres[nr, 0] == centres[0, 0] and centres[nr, 1] == centres[0, 1]:
+        nr += 1
+    nvr = nr
+    while nvr < n_p and centres[nvr, 0] == centres[0, 0]:
+        nvr += nr
+    if nvr % nr or n_p % nvr:
+        return None
+    au = centres[::nvr, 0].copy()
+    av = centres[:nvr:nr, 1].copy()
+    ar = centres[:nr, 2].copy()
+    grid = np.stack(np.meshgrid(au, av, ar, indexing="ij"), axis=-1).reshape(-1, 3)
+    if grid.shape != centres.shape or not np.array_equal(grid, centres):
+        return None
+    return au, av, ar
+
+
+@jit
+def _slot_offsets(offsets, heading):
+    """R2(psi_r) l_i with the products of formation.reference.slots (eq. 42)."""
+    c = np.cos(heading)
+    s = np.sin(heading)
+    out = np.empty((offsets.shape[0], 2))
+    for i in range(offsets.shape[0]):
+        out[i, 0] = c * offsets[i, 0] + (-s) * offsets[i, 1]
+        out[i, 1] = s * offsets[i, 0] + c * offsets[i, 1]
+    return out
+
+
+def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> FastParams:
+    """The :class:`FastParams` of ``p``. ``cell_min``: fleets this large use the cell list;
+    ``separable=False`` forces the direct RBF path (tests)."""
+    c = np.zeros(N_CONST)
+    for idx, value in ((C1, p.c1), (C2, p.c2), (KREP, p.k_rep), (RSAFE, p.r_safe),
+                       (REMEDY, p.saddle_remedy), (SGAIN, p.saddle_gain),
+                       (SANGLE, p.saddle_angle), (FKB, p.funnel_kb), (FKL, p.funnel_kl),
+                       (FKZ, p.funnel_kz), (K1, p.k1), (KC1, p.kc1), (KR, p.kr), (K2, p.k2),
+                       (KC2, p.kc2), (LKA, p.lev_ka), (LKB, p.lev_kb), (K3, p.k3), (LX, p.lx),
+                       (KC3, p.kc3), (LAM, p.lam), (K4, p.k4), (COMP, p.composite),
+                       (WIDTH, p.rbf_width), (CELLMIN, cell_min)):
+        c[idx] = value
+    c[KC3L] = p.kc3 * p.lx ** p.kr
+    axes = grid_axes(p.rbf_centres) if separable else None
+    empty = np.zeros(0)
+    if axes is None:
+        au = av = ar = empty
+    else:
+        au, av, ar = axes
+        c[SEP] = 1.0
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    return FastParams(c, f64(p.mass), f64(p.damp_lin), f64(p.damp_quad),
+                      _slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
+                      f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
+                      f64(p.rbf_centres), f64(au), f64(av), f64(ar))
+
+
+# ---------------------------------------------------------------------------
+# Scalar forms
+# ---------------------------------------------------------------------------
+
+@jit
+def atanh(x):
+    """atanh(x) = 0.5 log1p(2x/(1-x)): exact form, accurate near 0; inf at 1, NaN beyond."""
+    return 0.5 * np.log1p(2.0 * x / (1.0 - x))
+
+
+@jit
+def sig(x, a):
+    """sig(x)^a = sign(x) |x|^a = sign(x) exp(a log|x|); 0 at x = 0."""
+    if x > 0.0:
+        return np.exp(a * np.log(x))
+    if x < 0.0:
+        return -np.exp(a * np.log(-x))
+    return x * 0.0  # 0, or NaN for NaN
+
+
+@jit
+def wrap_angle(x):
+    """Wrap into (-pi, pi], as control.funnel.wrap_angle."""
+    return np.pi - np.mod(np.pi - x, 2.0 * np.pi)
+
+
+# ---------------------------------------------------------------------------
+# Neighbour search: cell list (uniform grid, counting sort)
+# ---------------------------------------------------------------------------
+
+class Cells(NamedTuple):
+    """Buffers of one cell list over N points (allocated once per chunk)."""
+
+    cell: np.ndarray  #: (N,) int64 cell of each point
+    order: np.ndarray  #: (N,) int64 points sorted by cell (ascending index inside a cell)
+    start: np.ndarray  #: (max_cells + 1,) int64 first slot of each cell in ``order``
+    fill: np.ndarray  #: (max_cells,) int64 scratch
+
+
+@jit
+def new_cells(n):
+    max_cells = 4 * n + 16
+    return Cells(np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(max_cells + 1, np.int64),
+                 np.zeros(max_cells, np.int64))
+
+
+@jit
+def build_cells(pos, radius, cl):
+    """Sort the points ``pos`` (N, 2) into square cells of side s >= radius (s doubles until
+    the grid has at most 4N + 16 cells). Two points at distance <= radius are then in the
+    same or adjacent cells. Returns (nx, ny); (0, 0) when that cannot be done (a non-finite
+    coordinate or radius): the caller then uses all pairs."""
+    n = pos.shape[0]
+    xmin = np.inf
+    xmax = -np.inf
+    ymin = np.inf
+    ymax = -np.inf
+    for i in range(n):
+        x = pos[i, 0]
+        y = pos[i, 1]
+        if not (np.isfinite(x) and np.isfinite(y)):
+            return 0, 0, 0.0, 0.0, 0.0
+        xmin = min(xmin, x)
+        xmax = max(xmax, x)
+        ymin = min(ymin, y)
+        ymax = max(ymax, y)
+    # The 1e-9 margin keeps points at distance exactly `radius` in adjacent cells despite the
+    # rounding of the divisions below.
+    side = radius * (1.0 + 1e-9)
+    if not (np.isfinite(side) and side > 0.0):
+        return 0, 0, 0.0, 0.0, 0.0
+    wx = xmax - xmin
+    wy = ymax - ymin
+    max_cells = cl.fill.shape[0]
+    while (wx / side + 1.0) * (wy / side + 1.0) > max_cells:
+        side *= 2.0
+    nx = int(wx / side) + 1
+    ny = int(wy / side) + 1
+    ncell = nx * ny
+    start = cl.start
+    for c in range(ncell + 1):
+        start[c] = 0
+    for i in range(n):
+        cx = min(int((pos[i, 0] - xmin) / side), nx - 1)
+        cy = min(int((pos[i, 1] - ymin) / side), ny - 1)
+        c = cy * nx + cx
+        cl.cell[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+        cl.fill[c] = start[c]
+    for i in range(n):
+        c = cl.cell[i]
+        cl.order[cl.fill[c]] = i
+        cl.fill[c] += 1
+    return nx, ny, xmin, ymin, side
+
+
+@jit
+def _pair_force(q, i, j, k, r_safe, out):
+    dx = q[i, 0] - q[j, 0]
+    dy = q[i, 1] - q[j, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    if 0.0 < d <= r_safe:
+        g = 0.5 * k / (d * d * d)
+        out[i, 0] += g * dx
+        out[i, 1] += g * dy
+        out[j, 0] -= g * dx
+        out[j, 1] -= g * dy
+
+
+@jit
+def repulsion_all_pairs(q, k, r_safe, out):
+    """s_i of eq. 45 into ``out`` (N, 2), all pairs, the sums in the order of
+    formation.potential.agent_repulsion."""
+    n = q.shape[0]
+    for i in range(n):
+        sx = 0.0
+        sy = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            dx = q[i, 0] - q[j, 0]
+            dy = q[i, 1] - q[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if 0.0 < d <= r_safe:
+                g = 0.5 * k / (d * d * d)
+                sx += g * dx
+                sy += g * dy
+        out[i, 0] = sx
+        out[i, 1] = sy
+
+
+@jit
+def repulsion_cells(q, k, r_safe, out, cl):
+    """s_i of eq. 45 into ``out`` (N, 2) through the cell list: each pair within R_s once,
+    both agents updated (the pair terms are exact negatives). Falls back to all pairs when
+    the cell list cannot be built. Returns the number of pairs examined."""
+    nx, ny, _, _, _ = build_cells(q, r_safe, cl)
+    if nx == 0:
+        repulsion_all_pairs(q, k, r_safe, out)
+        n = q.shape[0]
+        return n * (n - 1) // 2
+    n = q.shape[0]
+    for i in range(n):
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+    start = cl.start
+    order = cl.order
+    examined = 0
+    for cy in range(ny):
+        for cx in range(nx):
+            c = cy * nx + cx
+            for a in range(start[c], start[c + 1]):
+                i = order[a]
+                for b in range(a + 1, start[c + 1]):
+                    _pair_force(q, i, order[b], k, r_safe, out)
+                    examined += 1
+                for nb in range(4):  # half stencil: E, NW, N, NE
+                    ox = 1 if nb == 0 else nb - 2
+                    oy = 0 if nb == 0 else 1
+                    ex = cx + ox
+                    ey = cy + oy
+                    if ex < 0 or ex >= nx or ey >= ny:
+                        continue
+                    c2 = ey * nx + ex
+                    for b in range(start[c2], start[c2 + 1]):
+                        _pair_force(q, i, order[b], k, r_safe, out)
+                        examined += 1
+    return examined
+
+
+@jit
+def _better(d, i, j, bd, bi, bj):
+    """Is pair (i, j), i < j, at distance d before (bi, bj) at bd: smaller, or equal and
+    lexicographically first (the pair the clear all-pairs loop would keep)?"""
+    if d < bd:
+        return True
+    return d == bd and (i < bi or (i == bi and j < bj))
+
+
+@jit
+def min_pair_all(pos):
+    """(d, i, j) of the closest pair (i < j), ties to the lexicographically first pair."""
+    n = pos.shape[0]
+    bd = np.inf
+    bi = 0
+    bj = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = pos[i, 0] - pos[j, 0]
+            dy = pos[i, 1] - pos[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < bd:
+                bd, bi, bj = d, i, j
+    return bd, bi, bj
+
+
+@jit
+def min_pair_cells(pos, radius, cl):
+    """(d, i, j) of the closest pair among the pairs within ``radius`` (exactly those are
+    found), or (inf, 0, 0) if none is. Any pair farther than ``radius`` is farther than the
+    result, so the result is the global minimum whenever it is <= radius. Falls back to all
+    pairs when the cell list cannot be built."""
+    nx, ny, _, _, _ = build_cells(pos, radius, cl)
+    if nx == 0:
+        return min_pair_all(pos)
+    start = cl.start
+    order = cl.order
+    bd = np.inf
+    bi = 0
+    bj = 0
+    for cy in range(ny):
+        for cx in range(nx):
+            c = cy * nx + cx
+            for a in range(start[c], start[c + 1]):
+                i0 = order[a]
+                for nb in range(5):  # own cell (later points), E, NW, N, NE
+                    if nb == 0:
+                        c2 = c
+                        b0 = a + 1
+                    else:
+                        ex = cx + (1 if nb == 1 else nb - 3)
+                        ey = cy + (0 if nb == 1 else 1)
+                        if ex < 0 or ex >= nx or ey >= ny:
+                            continue
+                        c2 = ey * nx + ex
+                        b0 = start[c2]
+                    for b in range(b0, start[c2 + 1]):
+                        j0 = order[b]
+                        dx = pos[i0, 0] - pos[j0, 0]
+                        dy = pos[i0, 1] - pos[j0, 1]
+                        d = np.sqrt(dx * dx + dy * dy)
+                        if d <= radius:
+                            i = min(i0, j0)
+                            j = max(i0, j0)
+                            if _better(d, i, j, bd, bi, bj):
+                                bd, bi, bj = d, i, j
+    return bd, bi, bj
+
+
+# ---------------------------------------------------------------------------
+# Work buffers and layout of the flat state (flotilla.state)
+# ---------------------------------------------------------------------------
+
+class Work(NamedTuple):
+    """Buffers of one chunk (stage index first where there are four RK4 stages)."""
+
+    qs: np.ndarray  #: (4, N, 2) VSP position at each stage
+    ps: np.ndarray  #: (4, N, 2) VSP velocity
+    psis: np.ndarray  #: (4, N) psi_d
+    tau: np.ndarray  #: (4, N, 2) tau (eq. 44)
+    psidd: np.ndarray  #: (4, N) psi_d_dot
+    rep: np.ndarray  #: (N, 2) agent repulsion
+    pos: np.ndarray  #: (N, 2) AUV positions (monitor)
+    kk: np.ndarray  #: (N, 4, NV) vehicle-vector derivative at each stage
+    phi: np.ndarray  #: (N, 4, P) features at each stage
+    g: np.ndarray  #: (N, 4, 3) e2 + c lx chi at each stage
+    fu: np.ndarray  #: (N, 4, nu) per-axis Gaussians (separable path)
+    fv: np.ndarray
+    fr: np.ndarray
+    y: np.ndarray  #: (NV,) scratch
+    ys: np.ndarray  #: (NV,) scratch
+    out: np.ndarray  #: (N, NO) outputs of the last stage-1 evaluation
+    cells: Cells
+    wc: np.ndarray  #: (25,) weight_coefficients(dt)
+    wc_sub: np.ndarray  #: (25,) weight_coefficients(dt / SUBSTEPS)
+
+
+@jit
+def weight_coefficients(h, leak):
+    """RK4 of W_dot = A(t) - L W (eq. 54, L = lam k4, A = lam phi g^T) in closed form:
+    stage values W_s = a_s W + sum_{r<s} b_sr A_r and the step end W' = alpha W +
+    sum_r beta_r A_r. Returns [a (4), b (4 x 4 row-major), alpha, beta (4)]."""
+    f = np.array([0.0, 0.5 * h, 0.5 * h, h])
+    wts = np.array([1.0, 2.0, 2.0, 1.0])
+    a = np.zeros(4)
+    b = np.zeros((4, 4))
+    a[0] = 1.0
+    for s in range(1, 4):
+        a[s] = 1.0 - f[s] * leak * a[s - 1]
+        for r in range(s - 1):
+            b[s, r] = -f[s] * leak * b[s - 1, r]
+        b[s, s - 1] = f[s]
+    out = np.zeros(25)
+    out[:4] = a
+    out[4:20] = b.ravel()
+    acc = 0.0
+    for s in range(4):
+        acc += wts[s] * a[s]
+    out[20] = 1.0 - (h / 6.0) * leak * acc
+    for r in range(4):
+        acc = 0.0
+        for s in range(r + 1, 4):
+            acc += wts[s] * b[s, r]
+        out[21 + r] = (h / 6.0) * (wts[r] - leak * acc)
+    return out
+
+
+@jit
+def new_work(fp, dt):
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    lk = fp.c[LAM] * fp.c[K4]
+    return Work(np.zeros((4, n, 2)), np.zeros((4, n, 2)), np.zeros((4, n)), np.zeros((4, n, 2)),
+                np.zeros((4, n)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 4, NV)),
+                np.zeros((n, 4, n_p)), np.zeros((n, 4, 3)),
+                np.zeros((n, 4, max(1, fp.axis_u.shape[0]))),
+                np.zeros((n, 4, max(1, fp.axis_v.shape[0]))),
+                np.zeros((n, 4, max(1, fp.axis_r.shape[0]))), np.zeros(NV), np.zeros(NV),
+                np.zeros((n, NO)), new_cells(n), weight_coefficients(dt, lk),
+                weight_coefficients(dt / SUBSTEPS, lk))
+
+
+@jit
+def _load(x, i, n, n_p, y):
+    """Agent i's vehicle vector (pose, nu, nu_e, nu_g, nu_hat, integrals) from the flat x."""
+    for j in range(3):
+        y[j] = x[3 * i + j]
+        y[3 + j] = x[3 * n + 3 * i + j]
+        y[6 + j] = x[11 * n + 3 * i + j]
+        y[9 + j] = x[14 * n + 3 * i + j]
+        y[12 + j] = x[17 * n + 3 * i + j]
+    a = 20 * n + 3 * n_p * n + 4 * i
+    for j in range(4):
+        y[15 + j] = x[a + j]
+
+
+@jit
+def _store_agent(x, i, n, n_p, y):
+    for j in range(3):
+        x[3 * i + j] = y[j]
+        x[3 * n + 3 * i + j] = y[3 + j]
+        x[11 * n + 3 * i + j] = y[6 + j]
+        x[14 * n + 3 * i + j] = y[9 + j]
+        x[17 * n + 3 * i + j] = y[12 + j]
+    a = 20 * n + 3 * n_p * n + 4 * i
+    for j in range(4):
+        x[a + j] = y[15 + j]
+
+
+@jit
+def _weights(x, i, n, n_p):
+    a = 20 * n + 3 * n_p * i
+    return x[a:a + 3 * n_p].reshape((n_p, 3))
+
+
+@jit
+def funnel(t, kb, kl, kz):
+    """(m, m_dot) of eq. 48 (as control.funnel.funnel)."""
+    decay = kb * np.exp(-kl * t)
+    return decay + kz, -kl * decay
+
+
+# ---------------------------------------------------------------------------
+# Planner: eqs. 42-47 for every VSP at one stage
+# ---------------------------------------------------------------------------
+
+@jit
+def _saddle(qx, qy, qsx, qsy, psx, psy, ax, ay, nx, ny, cx, cy, radius, cos_on):
+    """(w, t_x, t_y) of the saddle remedy (formation.potential.saddle_tangent)."""
+    a_norm = np.sqrt(ax ** 2 + ay ** 2)
+    if a_norm == 0.0:
+        return 0.0, 0.0, 0.0
+    cos_t = -(ax * nx + ay * ny) / a_norm
+    w = min(max((cos_t - cos_on) / (1.0 - cos_on), 0.0), 1.0)
+    if w == 0.0:
+        return 0.0, 0.0, 0.0
+    p_norm = np.sqrt(psx ** 2 + psy ** 2)
+    if p_norm > 1e-12:
+        ux = psx / p_norm
+        uy = psy / p_norm
+    else:
+        ux = ax / a_norm
+        uy = ay / a_norm
+    cos_f = -(ux * nx + uy * ny)
+    w *= min(max((cos_f - cos_on) / (1.0 - cos_on), 0.0), 1.0)
+    if w == 0.0:
+        return 0.0, 0.0, 0.0
+    tol = 1e-9 * radius
+    side = _side(ux, uy, qsx - cx, qsy - cy, tol)
+    if side == 0.0:
+        side = _side(ux, uy, qx - cx, qy - cy, tol)
+    if side == 0.0:
+        side = 1.0
+    px = side * -uy
+    py = side * ux
+    along = px * nx + py * ny
+    tx = px - along * nx
+    ty = py - along * ny
+    t_norm = np.sqrt(tx ** 2 + ty ** 2)
+    if t_norm < 1e-12:
+        return w, -side * ny, side * nx
+    return w, tx / t_norm, ty / t_norm
+
+
+@jit
+def _side(ux, uy, wx, wy, tol):
+    c = ux * wy - uy * wx
+    if c > tol:
+        return 1.0
+    if c < -tol:
+        return -1.0
+    return 0.0
+
+
+@jit
+def vsp_eval(t, q, pv, tau, psidd, fp, rep, cl):
+    """tau_i (eq. 44 with eqs. 45-47 and the saddle remedy) and psi_d_dot of every VSP at
+    time t, written into ``tau`` (N, 2) and ``psidd`` (N,)."""
+    c = fp.c
+    n = q.shape[0]
+    c1 = c[C1]
+    c2 = c[C2]
+    k = c[KREP]
+    rs = c[RSAFE]
+    remedy = c[REMEDY] == 1.0
+    gain = c[SGAIN]
+    cos_on = np.cos(c[SANGLE])
+    if n >= c[CELLMIN]:
+        repulsion_cells(q, k, rs, rep, cl)
+    else:
+        repulsion_all_pairs(q, k, rs, rep)
+    qrx = fp.ref_position[0] + fp.ref_velocity[0] * t
+    qry = fp.ref_position[1] + fp.ref_velocity[1] * t
+    prx = fp.ref_velocity[0]
+    pry = fp.ref_velocity[1]
+    obs = fp.obstacles
+    for i in range(n):
+        qx = q[i, 0]
+        qy = q[i, 1]
+        qsx = qrx + fp.slot_offset[i, 0]
+        qsy = qry + fp.slot_offset[i, 1]
+        ax = c1 * (qsx - qx) + c2 * (prx - pv[i, 0])
+        ay = c1 * (qsy - qy) + c2 * (pry - pv[i, 1])
+        ox = 0.0
+        oy = 0.0
+        for kk in range(obs.shape[0]):
+            relx = qx - obs[kk, 0]
+            rely = qy - obs[kk, 1]
+            rho = np.sqrt(relx ** 2 + rely ** 2)
+            d = rho - obs[kk, 2]
+            if not (0.0 < d <= rs):
+                continue
+            nx = relx / rho
+            ny = rely / rho
+            mag = 0.5 * k / (d * d)
+            ox += mag * nx
+            oy += mag * ny
+            if remedy:
+                w, tx, ty = _saddle(qx, qy, qsx, qsy, prx, pry, ax, ay, nx, ny, obs[kk, 0],
+                                    obs[kk, 1], obs[kk, 2], cos_on)
+                if w > 0.0:
+                    ox += gain * w * mag * tx
+                    oy += gain * w * mag * ty
+        tx_ = ax + rep[i, 0] + ox
+        ty_ = ay + rep[i, 1] + oy
+        tau[i, 0] = tx_
+        tau[i, 1] = ty_
+        px = pv[i, 0]
+        py = pv[i, 1]
+        psidd[i] = (px * ty_ - py * tx_) / (px ** 2 + py ** 2)
+
+
+@jit
+def wt_phi(W, phi):
+    """W^T phi for W (P, 3), two interleaved partial sums per column (the order of the sum
+    differs from linalg.tmatvec by round-off only; it halves the chain of dependent adds)."""
+    n_p = phi.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    b0 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    j = 0
+    while j + 2 <= n_p:
+        pa = phi[j]
+        pb = phi[j + 1]
+        a0 += W[j, 0] * pa
+        a1 += W[j, 1] * pa
+        a2 += W[j, 2] * pa
+        b0 += W[j + 1, 0] * pb
+        b1 += W[j + 1, 1] * pb
+        b2 += W[j + 1, 2] * pb
+        j += 2
+    if j < n_p:
+        pa = phi[j]
+        a0 += W[j, 0] * pa
+        a1 += W[j, 1] * pa
+        a2 += W[j, 2] * pa
+    return a0 + b0, a1 + b1, a2 + b2
+
+
+# ---------------------------------------------------------------------------
+# Controller, learning and vehicle: eqs. 48-54 and 41 for one agent at one stage
+# ---------------------------------------------------------------------------
+
+@jit
+def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu, fv, fr, wc,
+                fp, kk, o):
+    """Derivative of agent's vehicle vector y at RK4 stage s into kk[s], its features into
+    phi[s], g_s = e2 + c lx chi into g[s], outputs [e1, nu_c, mu, f, W_s^T phi, chi] into o.
+
+    W is the weight matrix at the start of the step; W_s^T phi_s is formed from it and the
+    earlier stages (module docstring, :func:`weight_coefficients`)."""
+    c = fp.c
+    kr = c[KR]
+    k1 = c[K1]
+    kc1 = c[KC1]
+    k2 = c[K2]
+    kc2 = c[KC2]
+    ka = c[LKA]
+    kb = c[LKB]
+    lx = c[LX]
+    mass = fp.mass
+    psi = y[2]
+    cp = np.cos(psi)
+    sp = np.sin(psi)
+    # e1 (eq. 18), z1 (eq. 48), h (eq. 22), nu_c (eq. 49) in the earth frame, then R^T.
+    mdm = m_dot / m
+    e0 = y[0] - qx
+    e1 = y[1] - qy
+    e2 = wrap_angle(y[2] - psid)
+    z0 = atanh(e0 / m)
+    z1 = atanh(e1 / m)
+    z2 = atanh(e2 / m)
+    h0 = m / (m * m - e0 * e0)
+    h1 = m / (m * m - e1 * e1)
+    h2 = m / (m * m - e2 * e2)
+    E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) / h0
+    E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h1
+    E2 = psidd + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) / h2
+    nc0 = cp * E0 + sp * E1
+    nc1 = -sp * E0 + cp * E1
+    nc2 = E2
+    u = y[3]
+    v = y[4]
+    r = y[5]
+    # Levant differentiator (eq. 51).
+    d0 = y[6] - nc0
+    d1 = y[7] - nc1
+    d2 = y[8] - nc2
+    nf0 = -ka * np.sqrt(abs(d0)) * np.tanh(d0) + y[9]
+    nf1 = -ka * np.sqrt(abs(d1)) * np.tanh(d1) + y[10]
+    nf2 = -ka * np.sqrt(abs(d2)) * np.tanh(d2) + y[11]
+    # Features (eq. 7).
+    ps = phi[s]
+    n_p = ps.shape[0]
+    width = c[WIDTH]
+    sep = c[SEP] == 1.0
+    if sep:
+        au = fp.axis_u
+        av = fp.axis_v
+        ar = fp.axis_r
+        two_j = 2.0 * width
+        for a in range(au.shape[0]):
+            dd = u - au[a]
+            fu[s, a] = np.exp(-(dd * dd) / two_j)
+        for a in range(av.shape[0]):
+            dd = v - av[a]
+            fv[s, a] = np.exp(-(dd * dd) / two_j)
+        for a in range(ar.shape[0]):
+            dd = r - ar[a]
+            fr[s, a] = np.exp(-(dd * dd) / two_j)
+        norm = 1.0 / np.sqrt(2.0 * np.pi * width)
+        j = 0
+        for a in range(au.shape[0]):
+            gu = fu[s, a] * norm
+            for b in range(av.shape[0]):
+                guv = gu * fv[s, b]
+                for e in range(ar.shape[0]):
+                    ps[j] = guv * fr[s, e]
+                    j += 1
+    else:
+        cen = fp.centres
+        den = np.sqrt(2.0 * np.pi * width)
+        for j in range(n_p):
+            du = u - cen[j, 0]
+            dv = v - cen[j, 1]
+            dr = r - cen[j, 2]
+            ps[j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
+    # W_s^T phi_s (module docstring).
+    f0, f1, f2 = wt_phi(W, ps)
+    if s > 0:
+        a_s = wc[s]
+        f0 *= a_s
+        f1 *= a_s
+        f2 *= a_s
+        lam = c[LAM]
+        for rr in range(s):
+            if sep:
+                du = 0.0
+                for a in range(fp.axis_u.shape[0]):
+                    du += fu[rr, a] * fu[s, a]
+                dv = 0.0
+                for a in range(fp.axis_v.shape[0]):
+                    dv += fv[rr, a] * fv[s, a]
+                dw = 0.0
+                for a in range(fp.axis_r.shape[0]):
+                    dw += fr[rr, a] * fr[s, a]
+                dot = du * dv * dw / (2.0 * np.pi * width)
+            else:
+                dot = 0.0
+                pr = phi[rr]
+                for j in range(n_p):
+                    dot += pr[j] * ps[j]
+            coef = wc[4 + 4 * s + rr] * lam * dot
+            f0 += coef * g[rr, 0]
+            f1 += coef * g[rr, 1]
+            f2 += coef * g[rr, 2]
+    # Control law (eq. 50).
+    ee0 = u - nc0
+    ee1 = v - nc1
+    ee2 = r - nc2
+    hz0 = h0 * z0
+    hz1 = h1 * z1
+    hz2 = h2 * z2
+    mu0 = mass[0] * (-f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr))
+    mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
+    mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
+    # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
+    dl = fp.damp_lin
+    dq = fp.damp_quad
+    ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
+    ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
+    ft2 = (-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r) / mass[2]
+    ks = kk[s]
+    ks[0] = cp * u + (-sp) * v
+    ks[1] = sp * u + cp * v
+    ks[2] = r
+    ks[3] = ft0 + mu0 / mass[0]
+    ks[4] = ft1 + mu1 / mass[1]
+    ks[5] = ft2 + mu2 / mass[2]
+    ks[6] = nf0
+    ks[7] = nf1
+    ks[8] = nf2
+    ks[9] = -kb * np.tanh(y[9] - nf0)
+    ks[10] = -kb * np.tanh(y[10] - nf1)
+    ks[11] = -kb * np.tanh(y[11] - nf2)
+    # SPEM (eq. 52-53) and g of the weight law (eq. 54).
+    ch0 = u - y[12]
+    ch1 = v - y[13]
+    ch2 = r - y[14]
+    kc3l = c[KC3L]
+    k3 = c[K3]
+    ks[12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
+    ks[13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
+    ks[14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
+    cl = c[COMP] * lx
+    g[s, 0] = ee0 + cl * ch0
+    g[s, 1] = ee1 + cl * ch1
+    g[s, 2] = ee2 + cl * ch2
+    # Running integrals of |e1| and |f - W^T phi|.
+    en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    q0 = ft0 - f0
+    q1 = ft1 - f1
+    q2 = ft2 - f2
+    efn = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    ks[15] = en
+    ks[16] = t * en
+    ks[17] = efn
+    ks[18] = t * efn
+    o[0] = e0
+    o[1] = e1
+    o[2] = e2
+    o[3] = nc0
+    o[4] = nc1
+    o[5] = nc2
+    o[6] = mu0
+    o[7] = mu1
+    o[8] = mu2
+    o[9] = ft0
+    o[10] = ft1
+    o[11] = ft2
+    o[12] = f0
+    o[13] = f1
+    o[14] = f2
+    o[15] = ch0
+    o[16] = ch1
+    o[17] = ch2
+
+
+# ---------------------------------------------------------------------------
+# Evaluation at a state, one RK4 step, checks
+# ---------------------------------------------------------------------------
+
+@jit
+def evaluate(t, x, fp, ws):
+    """Stage 1 of a step from (t, x): VSP tau and psi_d_dot into ws.tau[0], ws.psidd[0];
+    every agent's derivative, features and outputs into ws.kk[:, 0], ws.phi[:, 0], ws.out."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    q = x[6 * n:8 * n].reshape((n, 2))
+    pv = x[8 * n:10 * n].reshape((n, 2))
+    for i in range(n):
+        ws.qs[0, i, 0] = q[i, 0]
+        ws.qs[0, i, 1] = q[i, 1]
+        ws.ps[0, i, 0] = pv[i, 0]
+        ws.ps[0, i, 1] = pv[i, 1]
+        ws.psis[0, i] = x[10 * n + i]
+    vsp_eval(t, ws.qs[0], ws.ps[0], ws.tau[0], ws.psidd[0], fp, ws.rep, ws.cells)
+    c = fp.c
+    m, m_dot = funnel(t, c[FKB], c[FKL], c[FKZ])
+    y = ws.y
+    for i in range(n):
+        _load(x, i, n, n_p, y)
+        agent_stage(t, m, m_dot, y, q[i, 0], q[i, 1], ws.psis[0, i], pv[i, 0], pv[i, 1],
+                    ws.psidd[0, i], _weights(x, i, n, n_p), 0, ws.phi[i], ws.g[i], ws.fu[i],
+                    ws.fv[i], ws.fr[i], ws.wc, fp, ws.kk[i], ws.out[i])
+
+
+@jit
+def advance(t, x, x_new, h, t_new, wc, fp, ws):
+    """One RK4 step of length h from (t, x), given its first stage in ws (:func:`evaluate`),
+    into x_new; then the first stage of the next step at (t_new, x_new) into ws."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    c = fp.c
+    frac = (0.0, 0.5 * h, 0.5 * h, h)
+    times = (t, t + 0.5 * h, t + 0.5 * h, t + h)
+    # VSP stages 2-4 (the planner does not see the vehicles).
+    for s in range(1, 4):
+        f = frac[s]
+        for i in range(n):
+            for j in range(2):
+                ws.qs[s, i, j] = ws.qs[0, i, j] + f * ws.ps[s - 1, i, j]
+                ws.ps[s, i, j] = ws.ps[0, i, j] + f * ws.tau[s - 1, i, j]
+            ws.psis[s, i] = ws.psis[0, i] + f * ws.psidd[s - 1, i]
+        vsp_eval(times[s], ws.qs[s], ws.ps[s], ws.tau[s], ws.psidd[s], fp, ws.rep, ws.cells)
+    h6 = h / 6.0
+    for i in range(n):
+        for j in range(2):
+            qn = ws.qs[0, i, j] + h6 * (ws.ps[0, i, j] + 2.0 * ws.ps[1, i, j]
+                                       + 2.0 * ws.ps[2, i, j] + ws.ps[3, i, j])
+            pn = ws.ps[0, i, j] + h6 * (ws.tau[0, i, j] + 2.0 * ws.tau[1, i, j]
+                                       + 2.0 * ws.tau[2, i, j] + ws.tau[3, i, j])
+            x_new[6 * n + 2 * i + j] = qn
+            x_new[8 * n + 2 * i + j] = pn
+            ws.qs[0, i, j] = qn
+            ws.ps[0, i, j] = pn
+        psn = ws.psis[0, i] + h6 * (ws.psidd[0, i] + 2.0 * ws.psidd[1, i]
+                                    + 2.0 * ws.psidd[2, i] + ws.psidd[3, i])
+        x_new[10 * n + i] = psn
+        ws.psis[0, i] = psn
+    # Stage 1 of the next step for the VSPs (needs every new VSP position); the agents'
+    # stages 2-4 below read only indices 1-3.
+    vsp_eval(t_new, ws.qs[0], ws.ps[0], ws.tau[0], ws.psidd[0], fp, ws.rep, ws.cells)
+    m_half, md_half = funnel(t + 0.5 * h, c[FKB], c[FKL], c[FKZ])
+    m_full, md_full = funnel(t + h, c[FKB], c[FKL], c[FKZ])
+    m_new, md_new = funnel(t_new, c[FKB], c[FKL], c[FKZ])
+    advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full,
+                   md_full, m_new, md_new)
+
+
+@jit
+def advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full,
+                   md_full, m_new, md_new):
+    """Each agent's whole RK4 step given the VSP stages in ws, then its first stage of the
+    next step at (t_new, x_new)."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    y = ws.y
+    ys = ws.ys
+    h6 = h / 6.0
+    alpha = wc[20]
+    lam = fp.c[LAM]
+    for i in range(n):
+        _load(x, i, n, n_p, y)
+        W = _weights(x, i, n, n_p)
+        kk = ws.kk[i]
+        phi = ws.phi[i]
+        g = ws.g[i]
+        for s in range(1, 4):
+            f = frac[s]
+            for j in range(NV):
+                ys[j] = y[j] + f * kk[s - 1, j]
+            m = m_full if s == 3 else m_half
+            md = md_full if s == 3 else md_half
+            agent_stage(times[s], m, md, ys, ws.qs[s, i, 0], ws.qs[s, i, 1],
+                        ws.psis[s, i], ws.ps[s, i, 0], ws.ps[s, i, 1], ws.psidd[s, i], W, s,
+                        phi, g, ws.fu[i], ws.fv[i], ws.fr[i], wc, fp, kk, ws.out[i])
+        for j in range(NV):
+            ys[j] = y[j] + h6 * (kk[0, j] + 2.0 * kk[1, j] + 2.0 * kk[2, j] + kk[3, j])
+        _store_agent(x_new, i, n, n_p, ys)
+        Wn = _weights(x_new, i, n, n_p)
+        b0 = wc[21] * lam
+        b1 = wc[22] * lam
+        b2 = wc[23] * lam
+        b3 = wc[24] * lam
+        g00, g01, g02 = b0 * g[0, 0], b0 * g[0, 1], b0 * g[0, 2]
+        g10, g11, g12 = b1 * g[1, 0], b1 * g[1, 1], b1 * g[1, 2]
+        g20, g21, g22 = b2 * g[2, 0], b2 * g[2, 1], b2 * g[2, 2]
+        g30, g31, g32 = b3 * g[3, 0], b3 * g[3, 1], b3 * g[3, 2]
+        for j in range(n_p):
+            p0, p1, p2, p3 = phi[0, j], phi[1, j], phi[2, j], phi[3, j]
+            Wn[j, 0] = alpha * W[j, 0] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
+            Wn[j, 1] = alpha * W[j, 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
+            Wn[j, 2] = alpha * W[j, 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
+        # Stage 1 of the next step at the new state.
+        agent_stage(t_new, m_new, md_new, ys, ws.qs[0, i, 0], ws.qs[0, i, 1], ws.psis[0, i],
+                    ws.ps[0, i, 0], ws.ps[0, i, 1], ws.psidd[0, i], Wn, 0, phi, g, ws.fu[i],
+                    ws.fv[i], ws.fr[i], wc, fp, kk, ws.out[i])
+
+
+@jit
+def all_finite(x):
+    for v in x:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@jit
+def first_nonfinite_agent(x, n, n_p):
+    """The first agent with a non-finite entry in any of its fields, or -1."""
+    for i in range(n):
+        bad = False
+        for j in range(3):
+            for a in (3 * i, 3 * n + 3 * i, 11 * n + 3 * i, 14 * n + 3 * i, 17 * n + 3 * i):
+                if not np.isfinite(x[a + j]):
+                    bad = True
+        for j in range(2):
+            if not (np.isfinite(x[6 * n + 2 * i + j]) and np.isfinite(x[8 * n + 2 * i + j])):
+                bad = True
+        if not np.isfinite(x[10 * n + i]):
+            bad = True
+        a = 20 * n + 3 * n_p * i
+        for j in range(3 * n_p):
+            if not np.isfinite(x[a + j]):
+                bad = True
+        a = 20 * n + 3 * n_p * n + 4 * i
+        for j in range(4):
+            if not np.isfinite(x[a + j]):
+                bad = True
+        if bad:
+            return i
+    return -1
+
+
+@jit
+def check(t, x, dt, fp, w, mon, ws):
+    """simulate.observe's checks and monitor updates for the state x at t, from the outputs
+    :func:`evaluate` / :func:`advance` left in ws. Returns (code, agent, axis, active)."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    c = fp.c
+    bad = first_nonfinite_agent(x, n, n_p)
+    if bad >= 0:
+        return DIVERGED, bad, -1, False
+    m, _ = funnel(t, c[FKB], c[FKL], c[FKZ])
+    out = ws.out
+    for i in range(n):
+        for j in range(3):
+            if not (abs(out[i, j]) < m):
+                return LEFT_FUNNEL, i, j, False
+    active = False
+    obs = fp.obstacles
+    rs = c[RSAFE]
+    for i in range(n):
+        for k in range(obs.shape[0]):
+            dx = x[6 * n + 2 * i] - obs[k, 0]
+            dy = x[6 * n + 2 * i + 1] - obs[k, 1]
+            d = np.sqrt(dx * dx + dy * dy) - obs[k, 2]
+            if d <= 0.0:
+                return ENTERED_OBSTACLE, i, k, False
+            if d <= rs:
+                active = True
+    for k in range(obs.shape[0]):
+        for i in range(n):
+            dx = x[3 * i] - obs[k, 0]
+            dy = x[3 * i + 1] - obs[k, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < mon.min_obstacle[k]:
+                mon.min_obstacle[k] = d
+                mon.min_obstacle_agent[k] = i
+    pos = ws.pos
+    for i in range(n):
+        pos[i, 0] = x[3 * i]
+        pos[i, 1] = x[3 * i + 1]
+    radius = mon.min_pair[0]
+    if n >= c[CELLMIN] and np.isfinite(radius):
+        # Only pairs closer than the running minimum can change it: the cell list finds
+        # exactly the pairs within it.
+        d, i, j = min_pair_cells(pos, radius, ws.cells)
+    else:
+        d, i, j = min_pair_all(pos)
+    if d < mon.min_pair[0]:
+        mon.min_pair[0] = d
+        mon.min_pair_agents[0] = i
+        mon.min_pair_agents[1] = j
+        mon.min_pair_time[0] = t
+    stalled = -1
+    for i in range(n):
+        unsettled = False
+        for j in range(3):
+            e = out[i, j]
+            a = abs(e)
+            margin = (m - a) / m
+            if margin < mon.funnel_margin[0]:
+                mon.funnel_margin[0] = margin
+            if a > w.settle_band:
+                unsettled = True
+            if t >= w.transient:
+                mon.error_min[i, j] = min(mon.error_min[i, j], e)
+                mon.error_max[i, j] = max(mon.error_max[i, j], e)
+            mon.max_control[i, j] = max(mon.max_control[i, j], abs(out[i, 6 + j]))
+        if unsettled:
+            mon.last_unsettled[i] = t
+        for j in range(3):
+            nu = x[3 * n + 3 * i + j]
+            if nu < w.grid_lo[j] or nu > w.grid_hi[j]:
+                mon.grid_out_time[i] += dt
+                break
+        mon.max_heading_rate[i] = max(mon.max_heading_rate[i], abs(ws.psidd[0, i]))
+        sx = x[8 * n + 2 * i]
+        sy = x[8 * n + 2 * i + 1]
+        speed = np.sqrt(sx ** 2 + sy ** 2)
+        if speed < w.stall_speed:
+            mon.stall_timer[i] += dt
+            if mon.stall_timer[i] >= w.stall_time and np.isnan(mon.stall_onset[i]):
+                mon.stall_onset[i] = t - mon.stall_timer[i]
+                if stalled < 0:
+                    stalled = i
+        else:
+            mon.stall_timer[i] = 0.0
+    if stalled >= 0 and w.stall_ends_run:
+        return VSP_STALLED, stalled, -1, active
+    return OK, -1, -1, active
+
+
+@jit
+def store(rec, j, t, x, fp, ws):
+    """Save the state x at t and the outputs in ws as sample j of the record."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    c = fp.c
+    m, _ = funnel(t, c[FKB], c[FKL], c[FKZ])
+    rec.time[j] = t
+    rec.funnel[j] = m
+    out = ws.out
+    for i in range(n):
+        for a in range(3):
+            rec.pose[j, i, a] = x[3 * i + a]
+            rec.velocity[j, i, a] = x[3 * n + 3 * i + a]
+            rec.tracking_error[j, i, a] = out[i, a]
+            rec.virtual_control[j, i, a] = out[i, 3 + a]
+            rec.control[j, i, a] = out[i, 6 + a]
+            rec.f[j, i, a] = out[i, 9 + a]
+            rec.f_estimate[j, i, a] = out[i, 12 + a]
+            rec.prediction_error[j, i, a] = out[i, 15 + a]
+        for a in range(2):
+            rec.vsp_position[j, i, a] = x[6 * n + 2 * i + a]
+            rec.vsp_velocity[j, i, a] = x[8 * n + 2 * i + a]
+            rec.desired_pose[j, i, a] = x[6 * n + 2 * i + a]
+        rec.desired_pose[j, i, 2] = x[10 * n + i]
+        acc = 0.0
+        a0 = 20 * n + 3 * n_p * i
+        for a in range(3 * n_p):
+            acc += x[a0 + a] ** 2
+        rec.weight_norm[j, i] = np.sqrt(acc)
+        a0 = 20 * n + 3 * n_p * n + 4 * i
+        for a in range(4):
+            rec.integrals[j, i, a] = x[a0 + a]
+
+
+@jit
+def diagnose(t, x, x_new, dt, fp, w, mon, ws):
+    """simulate.diagnose_step: re-integrate a step that turned the state non-finite in
+    SUBSTEPS sub-steps; (code, agent, axis, time) of what happened first."""
+    n = fp.slot_offset.shape[0]
+    n_p = fp.centres.shape[0]
+    h = dt / SUBSTEPS
+    xs = x.copy()
+    xn = np.empty_like(x)
+    evaluate(t, xs, fp, ws)
+    for sub in range(SUBSTEPS):
+        t0 = t + sub * h
+        t_sub = t + (sub + 1) * h
+        advance(t0, xs, xn, h, t_sub, ws.wc_sub, fp, ws)
+        code, agent, axis, _ = check(t_sub, xn, 0.0, fp, w, mon, ws)
+        if code == DIVERGED:
+            evaluate(t0, xs, fp, ws)
+            check(t0, xs, 0.0, fp, w, mon, ws)
+            m, _ = funnel(t0, fp.c[FKB], fp.c[FKL], fp.c[FKZ])
+            best = np.inf
+            bi = 0
+            bj = 0
+            for i in range(n):
+                for j in range(3):
+                    margin = (m - abs(ws.out[i, j])) / m
+                    if margin < best:
+                        best, bi, bj = margin, i, j
+            if best < BOUNDARY_MARGIN:
+                return LEFT_FUNNEL, bi, bj, t_sub
+            return DIVERGED, agent, axis, t_sub
+        if code == LEFT_FUNNEL:
+            return code, agent, axis, t_sub
+        xs, xn = xn, xs
+    bad = first_nonfinite_agent(x_new, n, n_p)
+    return DIVERGED, max(bad, 0), -1, t + dt
+
+
+@jit
+def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
+    """simulate.run_chunk with the fast engine: advance x from step k0 by up to n_steps RK4
+    steps. ``p`` (Params) is not read: ``fp = prepare(p)`` carries it.
+
+    Returns (x, steps_done, code, agent, axis, t_event, active flags (n_steps,), record).
+    """
+    n = fp.slot_offset.shape[0]
+    n_save = 0
+    for k in range(k0 + 1, k0 + n_steps + 1):
+        if k % save_every == 0:
+            n_save += 1
+    rec = new_record(n_save + 1, n)
+    active = np.zeros(n_steps, np.bool_)
+    ws = new_work(fp, dt)
+    xa = x.copy()
+    xb = np.empty_like(x)
+    evaluate(k0 * dt, xa, fp, ws)
+    jj = 0
+    for step in range(n_steps):
+        k = k0 + step
+        t = k * dt
+        t_new = (k + 1) * dt
+        advance(t, xa, xb, dt, t_new, ws.wc, fp, ws)
+        if all_finite(xb):
+            code, agent, axis, act = check(t_new, xb, dt, fp, w, mon, ws)
+            t_event = t_new
+        else:
+            code, agent, axis, t_event = diagnose(t, xa, xb, dt, fp, w, mon, ws)
+            act = False
+        if code != OK:
+            if k % save_every != 0:
+                evaluate(k * dt, xa, fp, ws)
+                check(k * dt, xa, 0.0, fp, w, mon, ws)
+                store(rec, jj, k * dt, xa, fp, ws)
+                jj += 1
+            return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
+        active[step] = act
+        xa, xb = xb, xa
+        if (k + 1) % save_every == 0:
+            store(rec, jj, t_new, xa, fp, ws)
+            jj += 1
+    return xa, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, truncate(rec, jj)
+
+
+@jit
+def initial_record_fast(x, p, w, mon, fp):
+    """simulate.initial_record with the fast engine."""
+    ws = new_work(fp, 0.01)
+    evaluate(0.0, x, fp, ws)
+    code, agent, axis, act = check(0.0, x, 0.0, fp, w, mon, ws)
+    rec = new_record(1, fp.slot_offset.shape[0])
+    store(rec, 0, 0.0, x, fp, ws)
+    return code, agent, axis, act, rec
+
+
+@jit
+def virtual_control_fast(t, x, fp):
+    """nu_c (N, 3) of every agent at (t, x) (for the initial differentiator state)."""
+    ws = new_work(fp, 0.01)
+    evaluate(t, x, fp, ws)
+    return ws.out[:, 3:6].copy()
+
+
+def engine_functions(p):
+    """(initial_record, run_chunk) with the signatures of the clear ones, bound to
+    ``prepare(p)`` (what :func:`flotilla.simulate.integrate` calls)."""
+    fp = prepare(p)
+
+    def first_record(x, p, w, mon):
+        return initial_record_fast(x, p, w, mon, fp)
+
+    def chunk(x, k0, n_steps, dt, save_every, p, w, mon):
+        return run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp)
+
+    return first_record, chunk
+
+
+__all__ = ["FastParams", "prepare", "grid_axes", "run_chunk_fast", "initial_record_fast",
+           "virtual_control_fast", "engine_functions", "evaluate", "advance", "agent_stage",
+           "vsp_eval", "weight_coefficients", "build_cells", "repulsion_cells",
+           "repulsion_all_pairs", "min_pair_cells", "min_pair_all", "new_work", "new_cells"]

@@ -572,11 +572,12 @@ def vsp_eval(t, q, pv, tau, psidd, fp, rep, cl):
     prx = fp.ref_velocity[0]
     pry = fp.ref_velocity[1]
     obs = fp.obstacles
+    so = fp.slot_offset
     for i in range(n):
         qx = q[i, 0]
         qy = q[i, 1]
-        qsx = qrx + fp.slot_offset[i, 0]
-        qsy = qry + fp.slot_offset[i, 1]
+        qsx = qrx + so[i, 0]
+        qsy = qry + so[i, 1]
         ax = c1 * (qsx - qx) + c2 * (prx - pv[i, 0])
         ay = c1 * (qsy - qy) + c2 * (pry - pv[i, 1])
         ox = 0.0
@@ -609,10 +610,10 @@ def vsp_eval(t, q, pv, tau, psidd, fp, rep, cl):
 
 
 @jit
-def wt_phi(W, phi):
-    """W^T phi for W (P, 3), two interleaved partial sums per column (the order of the sum
+def wt_phi(x, w0, phi, i, s):
+    """W^T phi for W (P, 3) = x[w0:w0 + 3P] and phi = phi[i, s], two interleaved partial sums per column (the order of the sum
     differs from linalg.tmatvec by round-off only; it halves the chain of dependent adds)."""
-    n_p = phi.shape[0]
+    n_p = phi.shape[2]
     a0 = 0.0
     a1 = 0.0
     a2 = 0.0
@@ -621,20 +622,20 @@ def wt_phi(W, phi):
     b2 = 0.0
     j = 0
     while j + 2 <= n_p:
-        pa = phi[j]
-        pb = phi[j + 1]
-        a0 += W[j, 0] * pa
-        a1 += W[j, 1] * pa
-        a2 += W[j, 2] * pa
-        b0 += W[j + 1, 0] * pb
-        b1 += W[j + 1, 1] * pb
-        b2 += W[j + 1, 2] * pb
+        pa = phi[i, s, j]
+        pb = phi[i, s, j + 1]
+        a0 += x[w0 + 3 * j + 0] * pa
+        a1 += x[w0 + 3 * j + 1] * pa
+        a2 += x[w0 + 3 * j + 2] * pa
+        b0 += x[w0 + 3 * j + 3] * pb
+        b1 += x[w0 + 3 * j + 4] * pb
+        b2 += x[w0 + 3 * j + 5] * pb
         j += 2
     if j < n_p:
-        pa = phi[j]
-        a0 += W[j, 0] * pa
-        a1 += W[j, 1] * pa
-        a2 += W[j, 2] * pa
+        pa = phi[i, s, j]
+        a0 += x[w0 + 3 * j + 0] * pa
+        a1 += x[w0 + 3 * j + 1] * pa
+        a2 += x[w0 + 3 * j + 2] * pa
     return a0 + b0, a1 + b1, a2 + b2
 
 
@@ -643,14 +644,16 @@ def wt_phi(W, phi):
 # ---------------------------------------------------------------------------
 
 @jit
-def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu, fv, fr, wc,
-                fp, kk, o):
-    """Derivative of agent's vehicle vector y at RK4 stage s into kk[s], its features into
-    phi[s], g_s = e2 + c lx chi into g[s], outputs [e1, nu_c, mu, f, W_s^T phi, chi] into o.
+def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, x, w0, s, i, phi, g, fu, fv, fr,
+                kk, out, wc, c, mass, dl, dq, centres, au, av, ar):
+    """Derivative of agent i's vehicle vector y at RK4 stage s into kk[i, s], its features
+    into phi[i, s], g_s = e2 + c lx chi into g[i, s], outputs [e1, nu_c, mu, f, W_s^T phi,
+    chi] into out[i].
 
-    W is the weight matrix at the start of the step; W_s^T phi_s is formed from it and the
-    earlier stages (module docstring, :func:`weight_coefficients`)."""
-    c = fp.c
+    W = x[w0:w0 + 3P] (P, 3) is the weight matrix at the start of the step; W_s^T phi_s is
+    formed from it and the earlier stages (module docstring, :func:`weight_coefficients`).
+    Arrays are passed whole with the agent index (no views: each view costs two atomic
+    reference-count updates, which the profile showed to cost more than the exponentials)."""
     kr = c[KR]
     k1 = c[K1]
     kc1 = c[KC1]
@@ -659,7 +662,6 @@ def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu,
     ka = c[LKA]
     kb = c[LKB]
     lx = c[LX]
-    mass = fp.mass
     psi = y[2]
     cp = np.cos(psi)
     sp = np.sin(psi)
@@ -691,43 +693,38 @@ def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu,
     nf1 = -ka * np.sqrt(abs(d1)) * np.tanh(d1) + y[10]
     nf2 = -ka * np.sqrt(abs(d2)) * np.tanh(d2) + y[11]
     # Features (eq. 7).
-    ps = phi[s]
-    n_p = ps.shape[0]
+    n_p = phi.shape[2]
     width = c[WIDTH]
     sep = c[SEP] == 1.0
     if sep:
-        au = fp.axis_u
-        av = fp.axis_v
-        ar = fp.axis_r
         two_j = 2.0 * width
         for a in range(au.shape[0]):
             dd = u - au[a]
-            fu[s, a] = np.exp(-(dd * dd) / two_j)
+            fu[i, s, a] = np.exp(-(dd * dd) / two_j)
         for a in range(av.shape[0]):
             dd = v - av[a]
-            fv[s, a] = np.exp(-(dd * dd) / two_j)
+            fv[i, s, a] = np.exp(-(dd * dd) / two_j)
         for a in range(ar.shape[0]):
             dd = r - ar[a]
-            fr[s, a] = np.exp(-(dd * dd) / two_j)
+            fr[i, s, a] = np.exp(-(dd * dd) / two_j)
         norm = 1.0 / np.sqrt(2.0 * np.pi * width)
         j = 0
         for a in range(au.shape[0]):
-            gu = fu[s, a] * norm
+            gu = fu[i, s, a] * norm
             for b in range(av.shape[0]):
-                guv = gu * fv[s, b]
+                guv = gu * fv[i, s, b]
                 for e in range(ar.shape[0]):
-                    ps[j] = guv * fr[s, e]
+                    phi[i, s, j] = guv * fr[i, s, e]
                     j += 1
     else:
-        cen = fp.centres
         den = np.sqrt(2.0 * np.pi * width)
         for j in range(n_p):
-            du = u - cen[j, 0]
-            dv = v - cen[j, 1]
-            dr = r - cen[j, 2]
-            ps[j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
+            du = u - centres[j, 0]
+            dv = v - centres[j, 1]
+            dr = r - centres[j, 2]
+            phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
     # W_s^T phi_s (module docstring).
-    f0, f1, f2 = wt_phi(W, ps)
+    f0, f1, f2 = wt_phi(x, w0, phi, i, s)
     if s > 0:
         a_s = wc[s]
         f0 *= a_s
@@ -737,24 +734,23 @@ def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu,
         for rr in range(s):
             if sep:
                 du = 0.0
-                for a in range(fp.axis_u.shape[0]):
-                    du += fu[rr, a] * fu[s, a]
+                for a in range(au.shape[0]):
+                    du += fu[i, rr, a] * fu[i, s, a]
                 dv = 0.0
-                for a in range(fp.axis_v.shape[0]):
-                    dv += fv[rr, a] * fv[s, a]
+                for a in range(av.shape[0]):
+                    dv += fv[i, rr, a] * fv[i, s, a]
                 dw = 0.0
-                for a in range(fp.axis_r.shape[0]):
-                    dw += fr[rr, a] * fr[s, a]
+                for a in range(ar.shape[0]):
+                    dw += fr[i, rr, a] * fr[i, s, a]
                 dot = du * dv * dw / (2.0 * np.pi * width)
             else:
                 dot = 0.0
-                pr = phi[rr]
                 for j in range(n_p):
-                    dot += pr[j] * ps[j]
+                    dot += phi[i, rr, j] * phi[i, s, j]
             coef = wc[4 + 4 * s + rr] * lam * dot
-            f0 += coef * g[rr, 0]
-            f1 += coef * g[rr, 1]
-            f2 += coef * g[rr, 2]
+            f0 += coef * g[i, rr, 0]
+            f1 += coef * g[i, rr, 1]
+            f2 += coef * g[i, rr, 2]
     # Control law (eq. 50).
     ee0 = u - nc0
     ee1 = v - nc1
@@ -766,65 +762,62 @@ def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, W, s, phi, g, fu,
     mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
     mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
     # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
-    dl = fp.damp_lin
-    dq = fp.damp_quad
     ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
     ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
     ft2 = (-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r) / mass[2]
-    ks = kk[s]
-    ks[0] = cp * u + (-sp) * v
-    ks[1] = sp * u + cp * v
-    ks[2] = r
-    ks[3] = ft0 + mu0 / mass[0]
-    ks[4] = ft1 + mu1 / mass[1]
-    ks[5] = ft2 + mu2 / mass[2]
-    ks[6] = nf0
-    ks[7] = nf1
-    ks[8] = nf2
-    ks[9] = -kb * np.tanh(y[9] - nf0)
-    ks[10] = -kb * np.tanh(y[10] - nf1)
-    ks[11] = -kb * np.tanh(y[11] - nf2)
+    kk[i, s, 0] = cp * u + (-sp) * v
+    kk[i, s, 1] = sp * u + cp * v
+    kk[i, s, 2] = r
+    kk[i, s, 3] = ft0 + mu0 / mass[0]
+    kk[i, s, 4] = ft1 + mu1 / mass[1]
+    kk[i, s, 5] = ft2 + mu2 / mass[2]
+    kk[i, s, 6] = nf0
+    kk[i, s, 7] = nf1
+    kk[i, s, 8] = nf2
+    kk[i, s, 9] = -kb * np.tanh(y[9] - nf0)
+    kk[i, s, 10] = -kb * np.tanh(y[10] - nf1)
+    kk[i, s, 11] = -kb * np.tanh(y[11] - nf2)
     # SPEM (eq. 52-53) and g of the weight law (eq. 54).
     ch0 = u - y[12]
     ch1 = v - y[13]
     ch2 = r - y[14]
     kc3l = c[KC3L]
     k3 = c[K3]
-    ks[12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
-    ks[13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
-    ks[14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
+    kk[i, s, 12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
+    kk[i, s, 13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
+    kk[i, s, 14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
     cl = c[COMP] * lx
-    g[s, 0] = ee0 + cl * ch0
-    g[s, 1] = ee1 + cl * ch1
-    g[s, 2] = ee2 + cl * ch2
+    g[i, s, 0] = ee0 + cl * ch0
+    g[i, s, 1] = ee1 + cl * ch1
+    g[i, s, 2] = ee2 + cl * ch2
     # Running integrals of |e1| and |f - W^T phi|.
     en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     q0 = ft0 - f0
     q1 = ft1 - f1
     q2 = ft2 - f2
     efn = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    ks[15] = en
-    ks[16] = t * en
-    ks[17] = efn
-    ks[18] = t * efn
-    o[0] = e0
-    o[1] = e1
-    o[2] = e2
-    o[3] = nc0
-    o[4] = nc1
-    o[5] = nc2
-    o[6] = mu0
-    o[7] = mu1
-    o[8] = mu2
-    o[9] = ft0
-    o[10] = ft1
-    o[11] = ft2
-    o[12] = f0
-    o[13] = f1
-    o[14] = f2
-    o[15] = ch0
-    o[16] = ch1
-    o[17] = ch2
+    kk[i, s, 15] = en
+    kk[i, s, 16] = t * en
+    kk[i, s, 17] = efn
+    kk[i, s, 18] = t * efn
+    out[i, 0] = e0
+    out[i, 1] = e1
+    out[i, 2] = e2
+    out[i, 3] = nc0
+    out[i, 4] = nc1
+    out[i, 5] = nc2
+    out[i, 6] = mu0
+    out[i, 7] = mu1
+    out[i, 8] = mu2
+    out[i, 9] = ft0
+    out[i, 10] = ft1
+    out[i, 11] = ft2
+    out[i, 12] = f0
+    out[i, 13] = f1
+    out[i, 14] = f2
+    out[i, 15] = ch0
+    out[i, 16] = ch1
+    out[i, 17] = ch2
 
 
 # ---------------------------------------------------------------------------
@@ -849,11 +842,16 @@ def evaluate(t, x, fp, ws):
     c = fp.c
     m, m_dot = funnel(t, c[FKB], c[FKL], c[FKZ])
     y = ws.y
+    psis = ws.psis
+    psidd = ws.psidd
+    phi, g, fu, fv, fr, kk, out, wc = ws.phi, ws.g, ws.fu, ws.fv, ws.fr, ws.kk, ws.out, ws.wc
+    mass, dl, dq, cen = fp.mass, fp.damp_lin, fp.damp_quad, fp.centres
+    au, av, ar = fp.axis_u, fp.axis_v, fp.axis_r
     for i in range(n):
         _load(x, i, n, n_p, y)
-        agent_stage(t, m, m_dot, y, q[i, 0], q[i, 1], ws.psis[0, i], pv[i, 0], pv[i, 1],
-                    ws.psidd[0, i], _weights(x, i, n, n_p), 0, ws.phi[i], ws.g[i], ws.fu[i],
-                    ws.fv[i], ws.fr[i], ws.wc, fp, ws.kk[i], ws.out[i])
+        agent_stage(t, m, m_dot, y, q[i, 0], q[i, 1], psis[0, i], pv[i, 0], pv[i, 1],
+                    psidd[0, i], x, 20 * n + 3 * n_p * i, 0, i, phi, g, fu, fv, fr, kk, out, wc,
+                    c, mass, dl, dq, cen, au, av, ar)
 
 
 @jit
@@ -908,53 +906,61 @@ def advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half,
     n_p = fp.centres.shape[0]
     y = ws.y
     ys = ws.ys
+    qs, ps, psis, psidd = ws.qs, ws.ps, ws.psis, ws.psidd
+    phi, g, fu, fv, fr, kk, out = ws.phi, ws.g, ws.fu, ws.fv, ws.fr, ws.kk, ws.out
+    c, mass, dl, dq, cen = fp.c, fp.mass, fp.damp_lin, fp.damp_quad, fp.centres
+    au, av, ar = fp.axis_u, fp.axis_v, fp.axis_r
     h6 = h / 6.0
     alpha = wc[20]
-    lam = fp.c[LAM]
+    lam = c[LAM]
+    b0 = wc[21] * lam
+    b1 = wc[22] * lam
+    b2 = wc[23] * lam
+    b3 = wc[24] * lam
     for i in range(n):
         _load(x, i, n, n_p, y)
-        W = _weights(x, i, n, n_p)
-        kk = ws.kk[i]
-        phi = ws.phi[i]
-        g = ws.g[i]
+        w0 = 20 * n + 3 * n_p * i
         for s in range(1, 4):
             f = frac[s]
             for j in range(NV):
-                ys[j] = y[j] + f * kk[s - 1, j]
+                ys[j] = y[j] + f * kk[i, s - 1, j]
             m = m_full if s == 3 else m_half
             md = md_full if s == 3 else md_half
-            agent_stage(times[s], m, md, ys, ws.qs[s, i, 0], ws.qs[s, i, 1],
-                        ws.psis[s, i], ws.ps[s, i, 0], ws.ps[s, i, 1], ws.psidd[s, i], W, s,
-                        phi, g, ws.fu[i], ws.fv[i], ws.fr[i], wc, fp, kk, ws.out[i])
+            agent_stage(times[s], m, md, ys, qs[s, i, 0], qs[s, i, 1], psis[s, i], ps[s, i, 0],
+                        ps[s, i, 1], psidd[s, i], x, w0, s, i, phi, g, fu, fv, fr, kk, out, wc,
+                        c, mass, dl, dq, cen, au, av, ar)
         for j in range(NV):
-            ys[j] = y[j] + h6 * (kk[0, j] + 2.0 * kk[1, j] + 2.0 * kk[2, j] + kk[3, j])
+            ys[j] = y[j] + h6 * (kk[i, 0, j] + 2.0 * kk[i, 1, j] + 2.0 * kk[i, 2, j]
+                                 + kk[i, 3, j])
         _store_agent(x_new, i, n, n_p, ys)
-        Wn = _weights(x_new, i, n, n_p)
-        b0 = wc[21] * lam
-        b1 = wc[22] * lam
-        b2 = wc[23] * lam
-        b3 = wc[24] * lam
-        g00, g01, g02 = b0 * g[0, 0], b0 * g[0, 1], b0 * g[0, 2]
-        g10, g11, g12 = b1 * g[1, 0], b1 * g[1, 1], b1 * g[1, 2]
-        g20, g21, g22 = b2 * g[2, 0], b2 * g[2, 1], b2 * g[2, 2]
-        g30, g31, g32 = b3 * g[3, 0], b3 * g[3, 1], b3 * g[3, 2]
+        g00, g01, g02 = b0 * g[i, 0, 0], b0 * g[i, 0, 1], b0 * g[i, 0, 2]
+        g10, g11, g12 = b1 * g[i, 1, 0], b1 * g[i, 1, 1], b1 * g[i, 1, 2]
+        g20, g21, g22 = b2 * g[i, 2, 0], b2 * g[i, 2, 1], b2 * g[i, 2, 2]
+        g30, g31, g32 = b3 * g[i, 3, 0], b3 * g[i, 3, 1], b3 * g[i, 3, 2]
         for j in range(n_p):
-            p0, p1, p2, p3 = phi[0, j], phi[1, j], phi[2, j], phi[3, j]
-            Wn[j, 0] = alpha * W[j, 0] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
-            Wn[j, 1] = alpha * W[j, 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
-            Wn[j, 2] = alpha * W[j, 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
+            p0, p1, p2, p3 = phi[i, 0, j], phi[i, 1, j], phi[i, 2, j], phi[i, 3, j]
+            a = w0 + 3 * j
+            x_new[a] = alpha * x[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
+            x_new[a + 1] = alpha * x[a + 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
+            x_new[a + 2] = alpha * x[a + 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
         # Stage 1 of the next step at the new state.
-        agent_stage(t_new, m_new, md_new, ys, ws.qs[0, i, 0], ws.qs[0, i, 1], ws.psis[0, i],
-                    ws.ps[0, i, 0], ws.ps[0, i, 1], ws.psidd[0, i], Wn, 0, phi, g, ws.fu[i],
-                    ws.fv[i], ws.fr[i], wc, fp, kk, ws.out[i])
+        agent_stage(t_new, m_new, md_new, ys, qs[0, i, 0], qs[0, i, 1], psis[0, i], ps[0, i, 0],
+                    ps[0, i, 1], psidd[0, i], x_new, w0, 0, i, phi, g, fu, fv, fr, kk, out, wc,
+                    c, mass, dl, dq, cen, au, av, ar)
 
 
 @jit
 def all_finite(x):
-    for v in x:
-        if not np.isfinite(v):
-            return False
-    return True
+    """Whether every entry of x is finite: the largest exponent field (an integer reduction,
+    which the compiler vectorises) is below the all-ones field of inf and NaN."""
+    bits = x.view(np.uint64)
+    expo = np.uint64(0x7FF0000000000000)
+    worst = np.uint64(0)
+    for k in range(bits.shape[0]):
+        e = bits[k] & expo
+        if e > worst:
+            worst = e
+    return worst < expo
 
 
 @jit
@@ -985,15 +991,17 @@ def first_nonfinite_agent(x, n, n_p):
 
 
 @jit
-def check(t, x, dt, fp, w, mon, ws):
+def check(t, x, dt, fp, w, mon, ws, finite):
     """simulate.observe's checks and monitor updates for the state x at t, from the outputs
-    :func:`evaluate` / :func:`advance` left in ws. Returns (code, agent, axis, active)."""
+    :func:`evaluate` / :func:`advance` left in ws. ``finite``: x is known to be all finite.
+    Returns (code, agent, axis, active)."""
     n = fp.slot_offset.shape[0]
     n_p = fp.centres.shape[0]
     c = fp.c
-    bad = first_nonfinite_agent(x, n, n_p)
-    if bad >= 0:
-        return DIVERGED, bad, -1, False
+    if not finite:
+        bad = first_nonfinite_agent(x, n, n_p)
+        if bad >= 0:
+            return DIVERGED, bad, -1, False
     m, _ = funnel(t, c[FKB], c[FKL], c[FKZ])
     out = ws.out
     for i in range(n):
@@ -1036,6 +1044,15 @@ def check(t, x, dt, fp, w, mon, ws):
         mon.min_pair_agents[0] = i
         mon.min_pair_agents[1] = j
         mon.min_pair_time[0] = t
+    min_obstacle, min_obstacle_agent = mon.min_obstacle, mon.min_obstacle_agent
+    funnel_margin, error_min, error_max = mon.funnel_margin, mon.error_min, mon.error_max
+    max_control, last_unsettled = mon.max_control, mon.last_unsettled
+    grid_out_time, max_heading_rate = mon.grid_out_time, mon.max_heading_rate
+    stall_timer, stall_onset = mon.stall_timer, mon.stall_onset
+    grid_lo, grid_hi = w.grid_lo, w.grid_hi
+    settle_band, transient, stall_speed, stall_time = (w.settle_band, w.transient,
+                                                       w.stall_speed, w.stall_time)
+    psidd0 = ws.psidd[0]
     stalled = -1
     for i in range(n):
         unsettled = False
@@ -1043,33 +1060,33 @@ def check(t, x, dt, fp, w, mon, ws):
             e = out[i, j]
             a = abs(e)
             margin = (m - a) / m
-            if margin < mon.funnel_margin[0]:
-                mon.funnel_margin[0] = margin
-            if a > w.settle_band:
+            if margin < funnel_margin[0]:
+                funnel_margin[0] = margin
+            if a > settle_band:
                 unsettled = True
-            if t >= w.transient:
-                mon.error_min[i, j] = min(mon.error_min[i, j], e)
-                mon.error_max[i, j] = max(mon.error_max[i, j], e)
-            mon.max_control[i, j] = max(mon.max_control[i, j], abs(out[i, 6 + j]))
+            if t >= transient:
+                error_min[i, j] = min(error_min[i, j], e)
+                error_max[i, j] = max(error_max[i, j], e)
+            max_control[i, j] = max(max_control[i, j], abs(out[i, 6 + j]))
         if unsettled:
-            mon.last_unsettled[i] = t
+            last_unsettled[i] = t
         for j in range(3):
             nu = x[3 * n + 3 * i + j]
-            if nu < w.grid_lo[j] or nu > w.grid_hi[j]:
-                mon.grid_out_time[i] += dt
+            if nu < grid_lo[j] or nu > grid_hi[j]:
+                grid_out_time[i] += dt
                 break
-        mon.max_heading_rate[i] = max(mon.max_heading_rate[i], abs(ws.psidd[0, i]))
+        max_heading_rate[i] = max(max_heading_rate[i], abs(psidd0[i]))
         sx = x[8 * n + 2 * i]
         sy = x[8 * n + 2 * i + 1]
         speed = np.sqrt(sx ** 2 + sy ** 2)
-        if speed < w.stall_speed:
-            mon.stall_timer[i] += dt
-            if mon.stall_timer[i] >= w.stall_time and np.isnan(mon.stall_onset[i]):
-                mon.stall_onset[i] = t - mon.stall_timer[i]
+        if speed < stall_speed:
+            stall_timer[i] += dt
+            if stall_timer[i] >= stall_time and np.isnan(stall_onset[i]):
+                stall_onset[i] = t - stall_timer[i]
                 if stalled < 0:
                     stalled = i
         else:
-            mon.stall_timer[i] = 0.0
+            stall_timer[i] = 0.0
     if stalled >= 0 and w.stall_ends_run:
         return VSP_STALLED, stalled, -1, active
     return OK, -1, -1, active
@@ -1124,10 +1141,10 @@ def diagnose(t, x, x_new, dt, fp, w, mon, ws):
         t0 = t + sub * h
         t_sub = t + (sub + 1) * h
         advance(t0, xs, xn, h, t_sub, ws.wc_sub, fp, ws)
-        code, agent, axis, _ = check(t_sub, xn, 0.0, fp, w, mon, ws)
+        code, agent, axis, _ = check(t_sub, xn, 0.0, fp, w, mon, ws, False)
         if code == DIVERGED:
             evaluate(t0, xs, fp, ws)
-            check(t0, xs, 0.0, fp, w, mon, ws)
+            check(t0, xs, 0.0, fp, w, mon, ws, False)
             m, _ = funnel(t0, fp.c[FKB], fp.c[FKL], fp.c[FKZ])
             best = np.inf
             bi = 0
@@ -1172,7 +1189,7 @@ def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
         t_new = (k + 1) * dt
         advance(t, xa, xb, dt, t_new, ws.wc, fp, ws)
         if all_finite(xb):
-            code, agent, axis, act = check(t_new, xb, dt, fp, w, mon, ws)
+            code, agent, axis, act = check(t_new, xb, dt, fp, w, mon, ws, True)
             t_event = t_new
         else:
             code, agent, axis, t_event = diagnose(t, xa, xb, dt, fp, w, mon, ws)
@@ -1180,7 +1197,7 @@ def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
         if code != OK:
             if k % save_every != 0:
                 evaluate(k * dt, xa, fp, ws)
-                check(k * dt, xa, 0.0, fp, w, mon, ws)
+                check(k * dt, xa, 0.0, fp, w, mon, ws, False)
                 store(rec, jj, k * dt, xa, fp, ws)
                 jj += 1
             return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
@@ -1197,7 +1214,7 @@ def initial_record_fast(x, p, w, mon, fp):
     """simulate.initial_record with the fast engine."""
     ws = new_work(fp, 0.01)
     evaluate(0.0, x, fp, ws)
-    code, agent, axis, act = check(0.0, x, 0.0, fp, w, mon, ws)
+    code, agent, axis, act = check(0.0, x, 0.0, fp, w, mon, ws, False)
     rec = new_record(1, fp.slot_offset.shape[0])
     store(rec, 0, 0.0, x, fp, ws)
     return code, agent, axis, act, rec

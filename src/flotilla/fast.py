@@ -8,7 +8,7 @@ the same equations (each function names them) in the form that runs fast:
 
 * **VSP first.** The planner (q, p, psi_d; eqs. 42-47) does not depend on the vehicles, so the
   four RK4 stages of every VSP are computed first (:func:`vsp_eval` per stage); then each agent
-  takes its whole RK4 step (:func:`agent_stage`, eqs. 48-54 and 41) with its data in cache. This
+  takes its whole RK4 step (:func:`agents_pass`, eqs. 48-54 and 41) with its data in cache. This
   is the same RK4 step as the joint one: the stage values of an autonomous subsystem do not
   depend on the rest of the state.
 * **Separable RBF.** When the centres are a tensor grid u-major (as
@@ -609,216 +609,9 @@ def vsp_eval(t, q, pv, tau, psidd, fp, rep, cl):
         psidd[i] = (px * ty_ - py * tx_) / (px ** 2 + py ** 2)
 
 
-@jit
-def wt_phi(x, w0, phi, i, s):
-    """W^T phi for W (P, 3) = x[w0:w0 + 3P] and phi = phi[i, s], two interleaved partial sums per column (the order of the sum
-    differs from linalg.tmatvec by round-off only; it halves the chain of dependent adds)."""
-    n_p = phi.shape[2]
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
-    j = 0
-    while j + 2 <= n_p:
-        pa = phi[i, s, j]
-        pb = phi[i, s, j + 1]
-        a0 += x[w0 + 3 * j + 0] * pa
-        a1 += x[w0 + 3 * j + 1] * pa
-        a2 += x[w0 + 3 * j + 2] * pa
-        b0 += x[w0 + 3 * j + 3] * pb
-        b1 += x[w0 + 3 * j + 4] * pb
-        b2 += x[w0 + 3 * j + 5] * pb
-        j += 2
-    if j < n_p:
-        pa = phi[i, s, j]
-        a0 += x[w0 + 3 * j + 0] * pa
-        a1 += x[w0 + 3 * j + 1] * pa
-        a2 += x[w0 + 3 * j + 2] * pa
-    return a0 + b0, a1 + b1, a2 + b2
-
-
 # ---------------------------------------------------------------------------
 # Controller, learning and vehicle: eqs. 48-54 and 41 for one agent at one stage
 # ---------------------------------------------------------------------------
-
-@jit
-def agent_stage(t, m, m_dot, y, qx, qy, psid, pvx, pvy, psidd, x, w0, s, i, phi, g, fu, fv, fr,
-                kk, out, wc, c, mass, dl, dq, centres, au, av, ar):
-    """Derivative of agent i's vehicle vector y at RK4 stage s into kk[i, s], its features
-    into phi[i, s], g_s = e2 + c lx chi into g[i, s], outputs [e1, nu_c, mu, f, W_s^T phi,
-    chi] into out[i].
-
-    W = x[w0:w0 + 3P] (P, 3) is the weight matrix at the start of the step; W_s^T phi_s is
-    formed from it and the earlier stages (module docstring, :func:`weight_coefficients`).
-    Arrays are passed whole with the agent index (no views: each view costs two atomic
-    reference-count updates, which the profile showed to cost more than the exponentials)."""
-    kr = c[KR]
-    k1 = c[K1]
-    kc1 = c[KC1]
-    k2 = c[K2]
-    kc2 = c[KC2]
-    ka = c[LKA]
-    kb = c[LKB]
-    lx = c[LX]
-    psi = y[2]
-    cp = np.cos(psi)
-    sp = np.sin(psi)
-    # e1 (eq. 18), z1 (eq. 48), h (eq. 22), nu_c (eq. 49) in the earth frame, then R^T.
-    mdm = m_dot / m
-    e0 = y[0] - qx
-    e1 = y[1] - qy
-    e2 = wrap_angle(y[2] - psid)
-    z0 = atanh(e0 / m)
-    z1 = atanh(e1 / m)
-    z2 = atanh(e2 / m)
-    h0 = m / (m * m - e0 * e0)
-    h1 = m / (m * m - e1 * e1)
-    h2 = m / (m * m - e2 * e2)
-    E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) / h0
-    E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h1
-    E2 = psidd + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) / h2
-    nc0 = cp * E0 + sp * E1
-    nc1 = -sp * E0 + cp * E1
-    nc2 = E2
-    u = y[3]
-    v = y[4]
-    r = y[5]
-    # Levant differentiator (eq. 51).
-    d0 = y[6] - nc0
-    d1 = y[7] - nc1
-    d2 = y[8] - nc2
-    nf0 = -ka * np.sqrt(abs(d0)) * np.tanh(d0) + y[9]
-    nf1 = -ka * np.sqrt(abs(d1)) * np.tanh(d1) + y[10]
-    nf2 = -ka * np.sqrt(abs(d2)) * np.tanh(d2) + y[11]
-    # Features (eq. 7).
-    n_p = phi.shape[2]
-    width = c[WIDTH]
-    sep = c[SEP] == 1.0
-    if sep:
-        two_j = 2.0 * width
-        for a in range(au.shape[0]):
-            dd = u - au[a]
-            fu[i, s, a] = np.exp(-(dd * dd) / two_j)
-        for a in range(av.shape[0]):
-            dd = v - av[a]
-            fv[i, s, a] = np.exp(-(dd * dd) / two_j)
-        for a in range(ar.shape[0]):
-            dd = r - ar[a]
-            fr[i, s, a] = np.exp(-(dd * dd) / two_j)
-        norm = 1.0 / np.sqrt(2.0 * np.pi * width)
-        j = 0
-        for a in range(au.shape[0]):
-            gu = fu[i, s, a] * norm
-            for b in range(av.shape[0]):
-                guv = gu * fv[i, s, b]
-                for e in range(ar.shape[0]):
-                    phi[i, s, j] = guv * fr[i, s, e]
-                    j += 1
-    else:
-        den = np.sqrt(2.0 * np.pi * width)
-        for j in range(n_p):
-            du = u - centres[j, 0]
-            dv = v - centres[j, 1]
-            dr = r - centres[j, 2]
-            phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
-    # W_s^T phi_s (module docstring).
-    f0, f1, f2 = wt_phi(x, w0, phi, i, s)
-    if s > 0:
-        a_s = wc[s]
-        f0 *= a_s
-        f1 *= a_s
-        f2 *= a_s
-        lam = c[LAM]
-        for rr in range(s):
-            if sep:
-                du = 0.0
-                for a in range(au.shape[0]):
-                    du += fu[i, rr, a] * fu[i, s, a]
-                dv = 0.0
-                for a in range(av.shape[0]):
-                    dv += fv[i, rr, a] * fv[i, s, a]
-                dw = 0.0
-                for a in range(ar.shape[0]):
-                    dw += fr[i, rr, a] * fr[i, s, a]
-                dot = du * dv * dw / (2.0 * np.pi * width)
-            else:
-                dot = 0.0
-                for j in range(n_p):
-                    dot += phi[i, rr, j] * phi[i, s, j]
-            coef = wc[4 + 4 * s + rr] * lam * dot
-            f0 += coef * g[i, rr, 0]
-            f1 += coef * g[i, rr, 1]
-            f2 += coef * g[i, rr, 2]
-    # Control law (eq. 50).
-    ee0 = u - nc0
-    ee1 = v - nc1
-    ee2 = r - nc2
-    hz0 = h0 * z0
-    hz1 = h1 * z1
-    hz2 = h2 * z2
-    mu0 = mass[0] * (-f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr))
-    mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
-    mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
-    # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
-    ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
-    ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
-    ft2 = (-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r) / mass[2]
-    kk[i, s, 0] = cp * u + (-sp) * v
-    kk[i, s, 1] = sp * u + cp * v
-    kk[i, s, 2] = r
-    kk[i, s, 3] = ft0 + mu0 / mass[0]
-    kk[i, s, 4] = ft1 + mu1 / mass[1]
-    kk[i, s, 5] = ft2 + mu2 / mass[2]
-    kk[i, s, 6] = nf0
-    kk[i, s, 7] = nf1
-    kk[i, s, 8] = nf2
-    kk[i, s, 9] = -kb * np.tanh(y[9] - nf0)
-    kk[i, s, 10] = -kb * np.tanh(y[10] - nf1)
-    kk[i, s, 11] = -kb * np.tanh(y[11] - nf2)
-    # SPEM (eq. 52-53) and g of the weight law (eq. 54).
-    ch0 = u - y[12]
-    ch1 = v - y[13]
-    ch2 = r - y[14]
-    kc3l = c[KC3L]
-    k3 = c[K3]
-    kk[i, s, 12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
-    kk[i, s, 13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
-    kk[i, s, 14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
-    cl = c[COMP] * lx
-    g[i, s, 0] = ee0 + cl * ch0
-    g[i, s, 1] = ee1 + cl * ch1
-    g[i, s, 2] = ee2 + cl * ch2
-    # Running integrals of |e1| and |f - W^T phi|.
-    en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    q0 = ft0 - f0
-    q1 = ft1 - f1
-    q2 = ft2 - f2
-    efn = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    kk[i, s, 15] = en
-    kk[i, s, 16] = t * en
-    kk[i, s, 17] = efn
-    kk[i, s, 18] = t * efn
-    out[i, 0] = e0
-    out[i, 1] = e1
-    out[i, 2] = e2
-    out[i, 3] = nc0
-    out[i, 4] = nc1
-    out[i, 5] = nc2
-    out[i, 6] = mu0
-    out[i, 7] = mu1
-    out[i, 8] = mu2
-    out[i, 9] = ft0
-    out[i, 10] = ft1
-    out[i, 11] = ft2
-    out[i, 12] = f0
-    out[i, 13] = f1
-    out[i, 14] = f2
-    out[i, 15] = ch0
-    out[i, 16] = ch1
-    out[i, 17] = ch2
-
 
 # ---------------------------------------------------------------------------
 # Evaluation at a state, one RK4 step, checks
@@ -839,19 +632,9 @@ def evaluate(t, x, fp, ws):
         ws.ps[0, i, 1] = pv[i, 1]
         ws.psis[0, i] = x[10 * n + i]
     vsp_eval(t, ws.qs[0], ws.ps[0], ws.tau[0], ws.psidd[0], fp, ws.rep, ws.cells)
-    c = fp.c
-    m, m_dot = funnel(t, c[FKB], c[FKL], c[FKZ])
-    y = ws.y
-    psis = ws.psis
-    psidd = ws.psidd
-    phi, g, fu, fv, fr, kk, out, wc = ws.phi, ws.g, ws.fu, ws.fv, ws.fr, ws.kk, ws.out, ws.wc
-    mass, dl, dq, cen = fp.mass, fp.damp_lin, fp.damp_quad, fp.centres
-    au, av, ar = fp.axis_u, fp.axis_v, fp.axis_r
-    for i in range(n):
-        _load(x, i, n, n_p, y)
-        agent_stage(t, m, m_dot, y, q[i, 0], q[i, 1], psis[0, i], pv[i, 0], pv[i, 1],
-                    psidd[0, i], x, 20 * n + 3 * n_p * i, 0, i, phi, g, fu, fv, fr, kk, out, wc,
-                    c, mass, dl, dq, cen, au, av, ar)
+    m, m_dot = funnel(t, fp.c[FKB], fp.c[FKL], fp.c[FKZ])
+    agents_pass(x, x, 0.0, t, ws.wc, fp, ws, (t, t, t, t), (0.0, 0.0, 0.0, 0.0), m, m_dot, m,
+                m_dot, m, m_dot, False)
 
 
 @jit
@@ -893,15 +676,26 @@ def advance(t, x, x_new, h, t_new, wc, fp, ws):
     m_half, md_half = funnel(t + 0.5 * h, c[FKB], c[FKL], c[FKZ])
     m_full, md_full = funnel(t + h, c[FKB], c[FKL], c[FKZ])
     m_new, md_new = funnel(t_new, c[FKB], c[FKL], c[FKZ])
-    advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full,
-                   md_full, m_new, md_new)
+    agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full, md_full,
+                m_new, md_new, True)
 
 
 @jit
-def advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full,
-                   md_full, m_new, md_new):
-    """Each agent's whole RK4 step given the VSP stages in ws, then its first stage of the
-    next step at (t_new, x_new)."""
+def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full, md_full,
+                m_new, md_new, step):
+    """Per agent: if ``step``, its whole RK4 step given the VSP stages in ws, then its first
+    stage of the next step at (t_new, x_new); else only the first stage at (t_new, x).
+
+    One stage of agent i (stage s, at time ts with funnel m, md): the derivative of its
+    vehicle vector ys (eqs. 48-53 and 41) into kk[i, s], its features (eq. 7) into
+    phi[i, s], g_s = e2 + c lx chi (eq. 54) into g[i, s], the outputs [e1, nu_c, mu, f,
+    W_s^T phi, chi] into out[i]. W = x[w0:w0 + 3P] (P, 3) is the weight matrix at the start
+    of the step (of x_new for the first stage of the next step); W_s^T phi_s is formed from it
+    and the earlier stages (module docstring, :func:`weight_coefficients`).
+
+    The stage is written out here rather than called: every array a compiled function takes
+    as a parameter, or a view it makes, costs two atomic reference-count updates per call,
+    and the profile (docs/engine.md) showed those to cost more than the exponentials."""
     n = fp.slot_offset.shape[0]
     n_p = fp.centres.shape[0]
     y = ws.y
@@ -917,36 +711,269 @@ def advance_agents(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half,
     b1 = wc[22] * lam
     b2 = wc[23] * lam
     b3 = wc[24] * lam
+    first = 1 if step else 4
     for i in range(n):
         _load(x, i, n, n_p, y)
         w0 = 20 * n + 3 * n_p * i
-        for s in range(1, 4):
-            f = frac[s]
-            for j in range(NV):
-                ys[j] = y[j] + f * kk[i, s - 1, j]
-            m = m_full if s == 3 else m_half
-            md = md_full if s == 3 else md_half
-            agent_stage(times[s], m, md, ys, qs[s, i, 0], qs[s, i, 1], psis[s, i], ps[s, i, 0],
-                        ps[s, i, 1], psidd[s, i], x, w0, s, i, phi, g, fu, fv, fr, kk, out, wc,
-                        c, mass, dl, dq, cen, au, av, ar)
-        for j in range(NV):
-            ys[j] = y[j] + h6 * (kk[i, 0, j] + 2.0 * kk[i, 1, j] + 2.0 * kk[i, 2, j]
-                                 + kk[i, 3, j])
-        _store_agent(x_new, i, n, n_p, ys)
-        g00, g01, g02 = b0 * g[i, 0, 0], b0 * g[i, 0, 1], b0 * g[i, 0, 2]
-        g10, g11, g12 = b1 * g[i, 1, 0], b1 * g[i, 1, 1], b1 * g[i, 1, 2]
-        g20, g21, g22 = b2 * g[i, 2, 0], b2 * g[i, 2, 1], b2 * g[i, 2, 2]
-        g30, g31, g32 = b3 * g[i, 3, 0], b3 * g[i, 3, 1], b3 * g[i, 3, 2]
-        for j in range(n_p):
-            p0, p1, p2, p3 = phi[i, 0, j], phi[i, 1, j], phi[i, 2, j], phi[i, 3, j]
-            a = w0 + 3 * j
-            x_new[a] = alpha * x[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
-            x_new[a + 1] = alpha * x[a + 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
-            x_new[a + 2] = alpha * x[a + 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
-        # Stage 1 of the next step at the new state.
-        agent_stage(t_new, m_new, md_new, ys, qs[0, i, 0], qs[0, i, 1], psis[0, i], ps[0, i, 0],
-                    ps[0, i, 1], psidd[0, i], x_new, w0, 0, i, phi, g, fu, fv, fr, kk, out, wc,
-                    c, mass, dl, dq, cen, au, av, ar)
+        for it in range(first, 5):
+            if it < 4:
+                s = it
+                f = frac[s]
+                for j in range(NV):
+                    ys[j] = y[j] + f * kk[i, s - 1, j]
+                ts = times[s]
+                m = m_full if s == 3 else m_half
+                md = md_full if s == 3 else md_half
+                use_new = False
+            else:
+                s = 0
+                ts = t_new
+                m = m_new
+                md = md_new
+                use_new = step
+                if step:
+                    for j in range(NV):
+                        ys[j] = y[j] + h6 * (kk[i, 0, j] + 2.0 * kk[i, 1, j]
+                                             + 2.0 * kk[i, 2, j] + kk[i, 3, j])
+                    _store_agent(x_new, i, n, n_p, ys)
+                    g00, g01, g02 = b0 * g[i, 0, 0], b0 * g[i, 0, 1], b0 * g[i, 0, 2]
+                    g10, g11, g12 = b1 * g[i, 1, 0], b1 * g[i, 1, 1], b1 * g[i, 1, 2]
+                    g20, g21, g22 = b2 * g[i, 2, 0], b2 * g[i, 2, 1], b2 * g[i, 2, 2]
+                    g30, g31, g32 = b3 * g[i, 3, 0], b3 * g[i, 3, 1], b3 * g[i, 3, 2]
+                    for j in range(n_p):
+                        p0, p1, p2, p3 = phi[i, 0, j], phi[i, 1, j], phi[i, 2, j], phi[i, 3, j]
+                        a = w0 + 3 * j
+                        x_new[a] = alpha * x[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
+                        x_new[a + 1] = (alpha * x[a + 1] + p0 * g01 + p1 * g11 + p2 * g21
+                                        + p3 * g31)
+                        x_new[a + 2] = (alpha * x[a + 2] + p0 * g02 + p1 * g12 + p2 * g22
+                                        + p3 * g32)
+                else:
+                    for j in range(NV):
+                        ys[j] = y[j]
+            qx = qs[s, i, 0]
+            qy = qs[s, i, 1]
+            psid = psis[s, i]
+            pvx = ps[s, i, 0]
+            pvy = ps[s, i, 1]
+            psid_dot = psidd[s, i]
+            kr = c[KR]
+            k1 = c[K1]
+            kc1 = c[KC1]
+            k2 = c[K2]
+            kc2 = c[KC2]
+            ka = c[LKA]
+            kb = c[LKB]
+            lx = c[LX]
+            psi = ys[2]
+            cp = np.cos(psi)
+            sp = np.sin(psi)
+            # e1 (eq. 18), z1 (eq. 48), h (eq. 22), nu_c (eq. 49) in the earth frame, then R^T.
+            mdm = md / m
+            e0 = ys[0] - qx
+            e1 = ys[1] - qy
+            e2 = wrap_angle(ys[2] - psid)
+            z0 = atanh(e0 / m)
+            z1 = atanh(e1 / m)
+            z2 = atanh(e2 / m)
+            h0 = m / (m * m - e0 * e0)
+            h1 = m / (m * m - e1 * e1)
+            h2 = m / (m * m - e2 * e2)
+            E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) / h0
+            E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h1
+            E2 = psid_dot + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) / h2
+            nc0 = cp * E0 + sp * E1
+            nc1 = -sp * E0 + cp * E1
+            nc2 = E2
+            u = ys[3]
+            v = ys[4]
+            r = ys[5]
+            # Levant differentiator (eq. 51).
+            d0 = ys[6] - nc0
+            d1 = ys[7] - nc1
+            d2 = ys[8] - nc2
+            nf0 = -ka * np.sqrt(abs(d0)) * np.tanh(d0) + ys[9]
+            nf1 = -ka * np.sqrt(abs(d1)) * np.tanh(d1) + ys[10]
+            nf2 = -ka * np.sqrt(abs(d2)) * np.tanh(d2) + ys[11]
+            # Features (eq. 7).
+            n_p = phi.shape[2]
+            width = c[WIDTH]
+            sep = c[SEP] == 1.0
+            if sep:
+                two_j = 2.0 * width
+                for a in range(au.shape[0]):
+                    dd = u - au[a]
+                    fu[i, s, a] = np.exp(-(dd * dd) / two_j)
+                for a in range(av.shape[0]):
+                    dd = v - av[a]
+                    fv[i, s, a] = np.exp(-(dd * dd) / two_j)
+                for a in range(ar.shape[0]):
+                    dd = r - ar[a]
+                    fr[i, s, a] = np.exp(-(dd * dd) / two_j)
+                norm = 1.0 / np.sqrt(2.0 * np.pi * width)
+                j = 0
+                for a in range(au.shape[0]):
+                    gu = fu[i, s, a] * norm
+                    for b in range(av.shape[0]):
+                        guv = gu * fv[i, s, b]
+                        for e in range(ar.shape[0]):
+                            phi[i, s, j] = guv * fr[i, s, e]
+                            j += 1
+            else:
+                den = np.sqrt(2.0 * np.pi * width)
+                for j in range(n_p):
+                    du = u - cen[j, 0]
+                    dv = v - cen[j, 1]
+                    dr = r - cen[j, 2]
+                    phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
+            # W_s^T phi_s (module docstring).
+            # W_s^T phi_s: two interleaved partial sums per column (the order of the sum
+            # differs from linalg.tmatvec by round-off only; it halves the chain of adds).
+            if use_new:
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                c0_ = 0.0
+                c1_ = 0.0
+                c2_ = 0.0
+                j = 0
+                while j + 2 <= n_p:
+                    pa = phi[i, s, j]
+                    pb = phi[i, s, j + 1]
+                    a0 += x_new[w0 + 3 * j] * pa
+                    a1 += x_new[w0 + 3 * j + 1] * pa
+                    a2 += x_new[w0 + 3 * j + 2] * pa
+                    c0_ += x_new[w0 + 3 * j + 3] * pb
+                    c1_ += x_new[w0 + 3 * j + 4] * pb
+                    c2_ += x_new[w0 + 3 * j + 5] * pb
+                    j += 2
+                if j < n_p:
+                    pa = phi[i, s, j]
+                    a0 += x_new[w0 + 3 * j] * pa
+                    a1 += x_new[w0 + 3 * j + 1] * pa
+                    a2 += x_new[w0 + 3 * j + 2] * pa
+                f0 = a0 + c0_
+                f1 = a1 + c1_
+                f2 = a2 + c2_
+            else:
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                c0_ = 0.0
+                c1_ = 0.0
+                c2_ = 0.0
+                j = 0
+                while j + 2 <= n_p:
+                    pa = phi[i, s, j]
+                    pb = phi[i, s, j + 1]
+                    a0 += x[w0 + 3 * j] * pa
+                    a1 += x[w0 + 3 * j + 1] * pa
+                    a2 += x[w0 + 3 * j + 2] * pa
+                    c0_ += x[w0 + 3 * j + 3] * pb
+                    c1_ += x[w0 + 3 * j + 4] * pb
+                    c2_ += x[w0 + 3 * j + 5] * pb
+                    j += 2
+                if j < n_p:
+                    pa = phi[i, s, j]
+                    a0 += x[w0 + 3 * j] * pa
+                    a1 += x[w0 + 3 * j + 1] * pa
+                    a2 += x[w0 + 3 * j + 2] * pa
+                f0 = a0 + c0_
+                f1 = a1 + c1_
+                f2 = a2 + c2_
+            if s > 0:
+                a_s = wc[s]
+                f0 *= a_s
+                f1 *= a_s
+                f2 *= a_s
+                lam = c[LAM]
+                for rr in range(s):
+                    if sep:
+                        du = 0.0
+                        for a in range(au.shape[0]):
+                            du += fu[i, rr, a] * fu[i, s, a]
+                        dv = 0.0
+                        for a in range(av.shape[0]):
+                            dv += fv[i, rr, a] * fv[i, s, a]
+                        dw = 0.0
+                        for a in range(ar.shape[0]):
+                            dw += fr[i, rr, a] * fr[i, s, a]
+                        dot = du * dv * dw / (2.0 * np.pi * width)
+                    else:
+                        dot = 0.0
+                        for j in range(n_p):
+                            dot += phi[i, rr, j] * phi[i, s, j]
+                    coef = wc[4 + 4 * s + rr] * lam * dot
+                    f0 += coef * g[i, rr, 0]
+                    f1 += coef * g[i, rr, 1]
+                    f2 += coef * g[i, rr, 2]
+            # Control law (eq. 50).
+            ee0 = u - nc0
+            ee1 = v - nc1
+            ee2 = r - nc2
+            hz0 = h0 * z0
+            hz1 = h1 * z1
+            hz2 = h2 * z2
+            mu0 = mass[0] * (-f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr))
+            mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
+            mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
+            # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
+            ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
+            ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
+            ft2 = (-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r) / mass[2]
+            kk[i, s, 0] = cp * u + (-sp) * v
+            kk[i, s, 1] = sp * u + cp * v
+            kk[i, s, 2] = r
+            kk[i, s, 3] = ft0 + mu0 / mass[0]
+            kk[i, s, 4] = ft1 + mu1 / mass[1]
+            kk[i, s, 5] = ft2 + mu2 / mass[2]
+            kk[i, s, 6] = nf0
+            kk[i, s, 7] = nf1
+            kk[i, s, 8] = nf2
+            kk[i, s, 9] = -kb * np.tanh(ys[9] - nf0)
+            kk[i, s, 10] = -kb * np.tanh(ys[10] - nf1)
+            kk[i, s, 11] = -kb * np.tanh(ys[11] - nf2)
+            # SPEM (eq. 52-53) and g of the weight law (eq. 54).
+            ch0 = u - ys[12]
+            ch1 = v - ys[13]
+            ch2 = r - ys[14]
+            kc3l = c[KC3L]
+            k3 = c[K3]
+            kk[i, s, 12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
+            kk[i, s, 13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
+            kk[i, s, 14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
+            cl = c[COMP] * lx
+            g[i, s, 0] = ee0 + cl * ch0
+            g[i, s, 1] = ee1 + cl * ch1
+            g[i, s, 2] = ee2 + cl * ch2
+            # Running integrals of |e1| and |f - W^T phi|.
+            en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            q0 = ft0 - f0
+            q1 = ft1 - f1
+            q2 = ft2 - f2
+            efn = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+            kk[i, s, 15] = en
+            kk[i, s, 16] = ts * en
+            kk[i, s, 17] = efn
+            kk[i, s, 18] = ts * efn
+            out[i, 0] = e0
+            out[i, 1] = e1
+            out[i, 2] = e2
+            out[i, 3] = nc0
+            out[i, 4] = nc1
+            out[i, 5] = nc2
+            out[i, 6] = mu0
+            out[i, 7] = mu1
+            out[i, 8] = mu2
+            out[i, 9] = ft0
+            out[i, 10] = ft1
+            out[i, 11] = ft2
+            out[i, 12] = f0
+            out[i, 13] = f1
+            out[i, 14] = f2
+            out[i, 15] = ch0
+            out[i, 16] = ch1
+            out[i, 17] = ch2
 
 
 @jit
@@ -1243,6 +1270,6 @@ def engine_functions(p):
 
 
 __all__ = ["FastParams", "prepare", "grid_axes", "run_chunk_fast", "initial_record_fast",
-           "virtual_control_fast", "engine_functions", "evaluate", "advance", "agent_stage",
-           "vsp_eval", "weight_coefficients", "build_cells", "repulsion_cells",
+           "virtual_control_fast", "engine_functions", "evaluate", "advance",
+           "agents_pass", "vsp_eval", "weight_coefficients", "build_cells", "repulsion_cells",
            "repulsion_all_pairs", "min_pair_cells", "min_pair_all", "new_work", "new_cells"]

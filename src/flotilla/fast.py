@@ -418,19 +418,19 @@ def weight_coefficients(h, leak):
     """RK4 of W_dot = A(t) - L W (eq. 54, L = lam k4, A = lam phi g^T) in closed form:
     stage values W_s = a_s W + sum_{r<s} b_sr A_r and the step end W' = alpha W +
     sum_r beta_r A_r. Returns [a (4), b (4 x 4 row-major), alpha, beta (4)]."""
-    f = np.array([0.0, 0.5 * h, 0.5 * h, h])
-    wts = np.array([1.0, 2.0, 2.0, 1.0])
-    a = np.zeros(4)
-    b = np.zeros((4, 4))
+    # Element-wise code only: array literals and slice assignments pull in the compiled
+    # formatting of shape-mismatch errors, several seconds of cold compile.
+    f = (0.0, 0.5 * h, 0.5 * h, h)
+    wts = (1.0, 2.0, 2.0, 1.0)
+    out = np.zeros(25)
+    a = out[0:4]
+    b = out[4:20].reshape((4, 4))
     a[0] = 1.0
     for s in range(1, 4):
         a[s] = 1.0 - f[s] * leak * a[s - 1]
         for r in range(s - 1):
             b[s, r] = -f[s] * leak * b[s - 1, r]
         b[s, s - 1] = f[s]
-    out = np.zeros(25)
-    out[:4] = a
-    out[4:20] = b.ravel()
     acc = 0.0
     for s in range(4):
         acc += wts[s] * a[s]
@@ -634,7 +634,7 @@ def evaluate(t, x, fp, ws):
     vsp_eval(t, ws.qs[0], ws.ps[0], ws.tau[0], ws.psidd[0], fp, ws.rep, ws.cells)
     m, m_dot = funnel(t, fp.c[FKB], fp.c[FKL], fp.c[FKZ])
     agents_pass(x, x, 0.0, t, ws.wc, fp, ws, (t, t, t, t), (0.0, 0.0, 0.0, 0.0), m, m_dot, m,
-                m_dot, m, m_dot, False)
+                m_dot, m, m_dot)
 
 
 @jit
@@ -677,13 +677,13 @@ def advance(t, x, x_new, h, t_new, wc, fp, ws):
     m_full, md_full = funnel(t + h, c[FKB], c[FKL], c[FKZ])
     m_new, md_new = funnel(t_new, c[FKB], c[FKL], c[FKZ])
     agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full, md_full,
-                m_new, md_new, True)
+                m_new, md_new)
 
 
 @jit
 def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_full, md_full,
-                m_new, md_new, step):
-    """Per agent: if ``step``, its whole RK4 step given the VSP stages in ws, then its first
+                m_new, md_new):
+    """Per agent: if h > 0, its whole RK4 step given the VSP stages in ws, then its first
     stage of the next step at (t_new, x_new); else only the first stage at (t_new, x).
 
     One stage of agent i (stage s, at time ts with funnel m, md): the derivative of its
@@ -711,6 +711,7 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
     b1 = wc[22] * lam
     b2 = wc[23] * lam
     b3 = wc[24] * lam
+    step = h > 0.0  # (a flag argument would compile twice: literal True and False)
     first = 1 if step else 4
     for i in range(n):
         _load(x, i, n, n_p, y)
@@ -1018,17 +1019,21 @@ def first_nonfinite_agent(x, n, n_p):
 
 
 @jit
-def check(t, x, dt, fp, w, mon, ws, finite):
-    """simulate.observe's checks and monitor updates for the state x at t, from the outputs
-    :func:`evaluate` / :func:`advance` left in ws. ``finite``: x is known to be all finite.
-    Returns (code, agent, axis, active)."""
+def observe(t, x, dt, fp, w, mon, ws):
+    """simulate.observe for the state x at t, from the outputs :func:`evaluate` /
+    :func:`advance` left in ws: the non-finite test, then :func:`check`."""
+    bad = first_nonfinite_agent(x, fp.slot_offset.shape[0], fp.centres.shape[0])
+    if bad >= 0:
+        return DIVERGED, bad, -1, False
+    return check(t, x, dt, fp, w, mon, ws)
+
+
+@jit
+def check(t, x, dt, fp, w, mon, ws):
+    """simulate.observe's checks and monitor updates for a finite state x at t, from the
+    outputs in ws. Returns (code, agent, axis, active)."""
     n = fp.slot_offset.shape[0]
-    n_p = fp.centres.shape[0]
     c = fp.c
-    if not finite:
-        bad = first_nonfinite_agent(x, n, n_p)
-        if bad >= 0:
-            return DIVERGED, bad, -1, False
     m, _ = funnel(t, c[FKB], c[FKL], c[FKZ])
     out = ws.out
     for i in range(n):
@@ -1168,10 +1173,10 @@ def diagnose(t, x, x_new, dt, fp, w, mon, ws):
         t0 = t + sub * h
         t_sub = t + (sub + 1) * h
         advance(t0, xs, xn, h, t_sub, ws.wc_sub, fp, ws)
-        code, agent, axis, _ = check(t_sub, xn, 0.0, fp, w, mon, ws, False)
+        code, agent, axis, _ = observe(t_sub, xn, 0.0, fp, w, mon, ws)
         if code == DIVERGED:
             evaluate(t0, xs, fp, ws)
-            check(t0, xs, 0.0, fp, w, mon, ws, False)
+            observe(t0, xs, 0.0, fp, w, mon, ws)
             m, _ = funnel(t0, fp.c[FKB], fp.c[FKL], fp.c[FKZ])
             best = np.inf
             bi = 0
@@ -1216,7 +1221,7 @@ def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
         t_new = (k + 1) * dt
         advance(t, xa, xb, dt, t_new, ws.wc, fp, ws)
         if all_finite(xb):
-            code, agent, axis, act = check(t_new, xb, dt, fp, w, mon, ws, True)
+            code, agent, axis, act = check(t_new, xb, dt, fp, w, mon, ws)
             t_event = t_new
         else:
             code, agent, axis, t_event = diagnose(t, xa, xb, dt, fp, w, mon, ws)
@@ -1224,7 +1229,7 @@ def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
         if code != OK:
             if k % save_every != 0:
                 evaluate(k * dt, xa, fp, ws)
-                check(k * dt, xa, 0.0, fp, w, mon, ws, False)
+                observe(k * dt, xa, 0.0, fp, w, mon, ws)
                 store(rec, jj, k * dt, xa, fp, ws)
                 jj += 1
             return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
@@ -1239,11 +1244,16 @@ def run_chunk_fast(x, k0, n_steps, dt, save_every, p, w, mon, fp):
 @jit
 def initial_record_fast(x, p, w, mon, fp):
     """simulate.initial_record with the fast engine."""
+    n = fp.slot_offset.shape[0]
+    # Sizes and indices as run-time values: an integer literal (1, 0) in a call compiles a
+    # separate version of the callee for that literal.
+    rec = new_record(n - n + 1, n)
+    t0 = rec.time[0]
+    j0 = rec.time.shape[0] - 1
     ws = new_work(fp, 0.01)
-    evaluate(0.0, x, fp, ws)
-    code, agent, axis, act = check(0.0, x, 0.0, fp, w, mon, ws, False)
-    rec = new_record(1, fp.slot_offset.shape[0])
-    store(rec, 0, 0.0, x, fp, ws)
+    evaluate(t0, x, fp, ws)
+    code, agent, axis, act = observe(t0, x, t0, fp, w, mon, ws)
+    store(rec, j0, t0, x, fp, ws)
     return code, agent, axis, act, rec
 
 
@@ -1271,5 +1281,5 @@ def engine_functions(p):
 
 __all__ = ["FastParams", "prepare", "grid_axes", "run_chunk_fast", "initial_record_fast",
            "virtual_control_fast", "engine_functions", "evaluate", "advance",
-           "agents_pass", "vsp_eval", "weight_coefficients", "build_cells", "repulsion_cells",
+           "agents_pass", "vsp_eval", "weight_coefficients", "observe", "check", "build_cells", "repulsion_cells",
            "repulsion_all_pairs", "min_pair_cells", "min_pair_all", "new_work", "new_cells"]

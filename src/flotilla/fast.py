@@ -828,60 +828,94 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                     dr = r - cen[j, 2]
                     phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
             # W_s^T phi_s (module docstring).
-            # W_s^T phi_s: two interleaved partial sums per column (the order of the sum
-            # differs from linalg.tmatvec by round-off only; it halves the chain of adds).
+            # W_s^T phi_s: four interleaved partial sums per column (the order of the sum
+            # differs from linalg.tmatvec by round-off only; it breaks the chain of adds).
             if use_new:
                 a0 = 0.0
                 a1 = 0.0
                 a2 = 0.0
+                b0_ = 0.0
+                b1_ = 0.0
+                b2_ = 0.0
                 c0_ = 0.0
                 c1_ = 0.0
                 c2_ = 0.0
+                d0_ = 0.0
+                d1_ = 0.0
+                d2_ = 0.0
                 j = 0
-                while j + 2 <= n_p:
+                while j + 4 <= n_p:
+                    wq = w0 + 3 * j
                     pa = phi[i, s, j]
                     pb = phi[i, s, j + 1]
-                    a0 += x_new[w0 + 3 * j] * pa
-                    a1 += x_new[w0 + 3 * j + 1] * pa
-                    a2 += x_new[w0 + 3 * j + 2] * pa
-                    c0_ += x_new[w0 + 3 * j + 3] * pb
-                    c1_ += x_new[w0 + 3 * j + 4] * pb
-                    c2_ += x_new[w0 + 3 * j + 5] * pb
-                    j += 2
-                if j < n_p:
+                    pc = phi[i, s, j + 2]
+                    pd = phi[i, s, j + 3]
+                    a0 += x_new[wq] * pa
+                    a1 += x_new[wq + 1] * pa
+                    a2 += x_new[wq + 2] * pa
+                    b0_ += x_new[wq + 3] * pb
+                    b1_ += x_new[wq + 4] * pb
+                    b2_ += x_new[wq + 5] * pb
+                    c0_ += x_new[wq + 6] * pc
+                    c1_ += x_new[wq + 7] * pc
+                    c2_ += x_new[wq + 8] * pc
+                    d0_ += x_new[wq + 9] * pd
+                    d1_ += x_new[wq + 10] * pd
+                    d2_ += x_new[wq + 11] * pd
+                    j += 4
+                while j < n_p:
+                    wq = w0 + 3 * j
                     pa = phi[i, s, j]
-                    a0 += x_new[w0 + 3 * j] * pa
-                    a1 += x_new[w0 + 3 * j + 1] * pa
-                    a2 += x_new[w0 + 3 * j + 2] * pa
-                f0 = a0 + c0_
-                f1 = a1 + c1_
-                f2 = a2 + c2_
+                    a0 += x_new[wq] * pa
+                    a1 += x_new[wq + 1] * pa
+                    a2 += x_new[wq + 2] * pa
+                    j += 1
+                f0 = (a0 + b0_) + (c0_ + d0_)
+                f1 = (a1 + b1_) + (c1_ + d1_)
+                f2 = (a2 + b2_) + (c2_ + d2_)
             else:
                 a0 = 0.0
                 a1 = 0.0
                 a2 = 0.0
+                b0_ = 0.0
+                b1_ = 0.0
+                b2_ = 0.0
                 c0_ = 0.0
                 c1_ = 0.0
                 c2_ = 0.0
+                d0_ = 0.0
+                d1_ = 0.0
+                d2_ = 0.0
                 j = 0
-                while j + 2 <= n_p:
+                while j + 4 <= n_p:
+                    wq = w0 + 3 * j
                     pa = phi[i, s, j]
                     pb = phi[i, s, j + 1]
-                    a0 += x[w0 + 3 * j] * pa
-                    a1 += x[w0 + 3 * j + 1] * pa
-                    a2 += x[w0 + 3 * j + 2] * pa
-                    c0_ += x[w0 + 3 * j + 3] * pb
-                    c1_ += x[w0 + 3 * j + 4] * pb
-                    c2_ += x[w0 + 3 * j + 5] * pb
-                    j += 2
-                if j < n_p:
+                    pc = phi[i, s, j + 2]
+                    pd = phi[i, s, j + 3]
+                    a0 += x[wq] * pa
+                    a1 += x[wq + 1] * pa
+                    a2 += x[wq + 2] * pa
+                    b0_ += x[wq + 3] * pb
+                    b1_ += x[wq + 4] * pb
+                    b2_ += x[wq + 5] * pb
+                    c0_ += x[wq + 6] * pc
+                    c1_ += x[wq + 7] * pc
+                    c2_ += x[wq + 8] * pc
+                    d0_ += x[wq + 9] * pd
+                    d1_ += x[wq + 10] * pd
+                    d2_ += x[wq + 11] * pd
+                    j += 4
+                while j < n_p:
+                    wq = w0 + 3 * j
                     pa = phi[i, s, j]
-                    a0 += x[w0 + 3 * j] * pa
-                    a1 += x[w0 + 3 * j + 1] * pa
-                    a2 += x[w0 + 3 * j + 2] * pa
-                f0 = a0 + c0_
-                f1 = a1 + c1_
-                f2 = a2 + c2_
+                    a0 += x[wq] * pa
+                    a1 += x[wq + 1] * pa
+                    a2 += x[wq + 2] * pa
+                    j += 1
+                f0 = (a0 + b0_) + (c0_ + d0_)
+                f1 = (a1 + b1_) + (c1_ + d1_)
+                f2 = (a2 + b2_) + (c2_ + d2_)
             if s > 0:
                 a_s = wc[s]
                 f0 *= a_s

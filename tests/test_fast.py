@@ -342,7 +342,18 @@ def test_cell_list_run_equals_all_pairs_run(short_paper):
     (a, ma), (b, mb) = runs
     _close(a[0], b[0], "state", 1e-12)
     assert a[1:6] == b[1:6]
-    assert ma.min_pair[0] == mb.min_pair[0] and tuple(ma.min_pair_agents) == tuple(mb.min_pair_agents)
+    assert ma.min_pair[0] == mb.min_pair[0]
+    assert tuple(ma.min_pair_agents) == tuple(mb.min_pair_agents)
+
+
+def test_initial_state_engines_agree(paper):
+    """nu_e(0) = nu_c(0) computed by either engine (the fast one never compiles the clear)."""
+    p, _ = paper.params()
+    a = initial_state(p, **paper.initial(), engine="fast")
+    b = initial_state(p, **paper.initial(), engine="clear")
+    _close(a, b, "initial state")
+    with pytest.raises(ValueError, match="engine"):
+        initial_state(p, **paper.initial(), engine="numpy")
 
 
 def test_engine_argument_is_checked(short_paper):

@@ -486,12 +486,6 @@ def _store_agent(x, i, n, n_p, y):
 
 
 @jit
-def _weights(x, i, n, n_p):
-    a = 20 * n + 3 * n_p * i
-    return x[a:a + 3 * n_p].reshape((n_p, 3))
-
-
-@jit
 def funnel(t, kb, kl, kz):
     """(m, m_dot) of eq. 48 (as control.funnel.funnel)."""
     decay = kb * np.exp(-kl * t)
@@ -610,11 +604,8 @@ def vsp_eval(t, q, pv, tau, psidd, fp, rep, cl):
 
 
 # ---------------------------------------------------------------------------
-# Controller, learning and vehicle: eqs. 48-54 and 41 for one agent at one stage
-# ---------------------------------------------------------------------------
-
-# ---------------------------------------------------------------------------
-# Evaluation at a state, one RK4 step, checks
+# Evaluation at a state, one RK4 step (controller, learning and vehicle: eqs. 48-54 and 41
+# in agents_pass), checks
 # ---------------------------------------------------------------------------
 
 @jit
@@ -955,7 +946,8 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
             ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
             ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
-            ft2 = (-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r) / mass[2]
+            ft2 = ((-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r)
+                   / mass[2])
             kk[i, s, 0] = cp * u + (-sp) * v
             kk[i, s, 1] = sp * u + cp * v
             kk[i, s, 2] = r
@@ -1314,6 +1306,7 @@ def engine_functions(p):
 
 
 __all__ = ["FastParams", "prepare", "grid_axes", "run_chunk_fast", "initial_record_fast",
-           "virtual_control_fast", "engine_functions", "evaluate", "advance",
-           "agents_pass", "vsp_eval", "weight_coefficients", "observe", "check", "build_cells", "repulsion_cells",
-           "repulsion_all_pairs", "min_pair_cells", "min_pair_all", "new_work", "new_cells"]
+           "virtual_control_fast", "engine_functions", "evaluate", "advance", "agents_pass",
+           "vsp_eval", "weight_coefficients", "observe", "check", "build_cells",
+           "repulsion_cells", "repulsion_all_pairs", "min_pair_cells", "min_pair_all",
+           "new_work", "new_cells"]

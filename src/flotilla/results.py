@@ -97,8 +97,9 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
     """Run a scenario (a :class:`Scenario`, a TOML path or a bundled name).
 
     ``method`` overrides ``simulation.method``. ``engine`` is "fast" (default) or "clear" (the
-    readable reference loop), see :func:`flotilla.simulate.integrate`. Failures during the run are results: the
-    returned :class:`Result` has ``status == "failed"`` and keeps everything up to the event.
+    readable reference loop), see :func:`flotilla.simulate.integrate`. Failures during the run
+    are results: the returned :class:`Result` has ``status == "failed"`` and keeps everything
+    up to the event.
     """
     from . import __version__
     from .metrics import compute

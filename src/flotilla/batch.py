@@ -6,7 +6,8 @@ gains, obstacles, method). Each scenario's :class:`~flotilla.params.Params`,
 :class:`~flotilla.params.Watch` and :class:`~flotilla.simulate.Monitor` fields are stacked on
 a leading *scenario* axis; the compiled :func:`run_batch_chunk` advances every scenario that is
 still running by one chunk of steps, one scenario per thread (``numba.prange``), through the
-same :func:`~flotilla.simulate.run_chunk` a single run uses. So a scenario of a batch follows
+same chunk function a single run uses (:func:`~flotilla.fast.run_chunk_fast` by default,
+:func:`~flotilla.simulate.run_chunk` with ``engine="clear"``). So a scenario of a batch follows
 exactly the arithmetic of the same scenario run alone (the tests check bit-identity), each
 scenario carries its own failure status, and one that fails only stops itself.
 
@@ -36,8 +37,9 @@ from numba import njit, prange
 from .errors import ArgumentError, FailureEvent, ScenarioError
 from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
-from .simulate import (OK, Monitor, RawRun, Record, failure_event, initial_record, initial_state,
-                       new_monitor, run_chunk)
+from .fast import initial_record_fast, prepare, run_chunk_fast
+from .simulate import (OK, Monitor, RawRun, Record, _engine, failure_event, initial_record,
+                       initial_state, new_monitor, run_chunk)
 from .state import unpack
 
 #: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
@@ -155,6 +157,34 @@ def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, a
         x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every,
                                                     params_at(P, b), watch_at(W, b),
                                                     monitor_at(M, b))
+        X[b, :] = x
+        steps[b] = k0 + done
+        active[b, k0:k0 + done] = act
+        m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
+        j0 = n_saved[b]
+        for i in range(min(m, cap - j0)):
+            copy_sample(rec, b, j0 + i, r, i)
+        n_saved[b] = min(j0 + m, cap)
+        code[b] = c
+        agent[b] = a
+        axis[b] = ax
+        t_event[b] = t_ev
+
+
+@njit(parallel=True, cache=True)
+def run_batch_chunk_fast(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, agent,
+                         axis, t_event, active, rec, n_saved, FP):
+    """:func:`run_batch_chunk` with the fast engine: ``FP`` is a typed list of the scenarios'
+    :class:`~flotilla.fast.FastParams` (:func:`flotilla.fast.prepare`)."""
+    cap = rec.time.shape[1]
+    for b in prange(X.shape[0]):
+        if code[b] != OK or steps[b] >= n_total:
+            continue
+        k0 = steps[b]
+        n = min(n_steps, n_total - k0)
+        x, done, c, a, ax, t_ev, act, r = run_chunk_fast(X[b].copy(), k0, n, dt, save_every,
+                                                         params_at(P, b), watch_at(W, b),
+                                                         monitor_at(M, b), FP[b])
         X[b, :] = x
         steps[b] = k0 + done
         active[b, k0:k0 + done] = act
@@ -356,7 +386,8 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                    threads: int | None = None,
                    progress: Callable[[float, float], None] | None = None,
                    chunk_steps: int = 2000,
-                   stop: Callable[[], bool] | None = None) -> BatchResult:
+                   stop: Callable[[], bool] | None = None,
+                   engine: str = "fast") -> BatchResult:
     """Run many scenarios of one shape in one compiled call, parallel over cores.
 
     Parameters
@@ -383,6 +414,9 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         scenarios still running.
     chunk_steps : int
         Steps per compiled call (between progress reports).
+    engine : str
+        "fast" (default) or "clear", as for :func:`flotilla.simulate`; each scenario follows
+        the arithmetic of the single run with the same engine.
     stop : callable, optional
         Polled at every chunk boundary (e.g. :class:`flotilla.interrupts.StopRequest`); True
         ends the batch there: the scenarios still running get ``status = "interrupted"`` and
@@ -417,9 +451,12 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         save_every = n_total + 1  # run_chunk then saves nothing
 
     inis = [s.initial() for s in scs]
+    _engine(engine, pws[0][0])  # validates the name
     X = np.ascontiguousarray(np.stack([
-        initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
+        initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"],
+                      engine)
         for (p, _), ini in zip(pws, inis)]))
+    fps = [prepare(p) for p, _ in pws] if engine == "fast" else None
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
                   zip(*[new_monitor(n, P.obstacles.shape[1]) for _ in range(B)])])
     rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
@@ -432,7 +469,11 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     n_saved = np.zeros(B, np.int64)
     active = np.zeros((B, n_total), np.bool_)
     for b in range(B):
-        c, a, ax, _, r0 = initial_record(X[b], _at(P, b), _at(W, b), _at(M, b))
+        if fps is None:
+            c, a, ax, _, r0 = initial_record(X[b], _at(P, b), _at(W, b), _at(M, b))
+        else:
+            c, a, ax, _, r0 = initial_record_fast(X[b], _at(P, b), _at(W, b), _at(M, b),
+                                                  fps[b])
         code[b], agent[b], axis[b] = c, a, ax
         if record:
             for f in Record._fields:
@@ -444,14 +485,23 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
     # fails early then frees its thread for the others.
     old_chunk = numba.set_parallel_chunksize(1)
+    FP = None
+    if fps is not None:
+        FP = numba.typed.List()
+        for fp in fps:
+            FP.append(fp)
     interrupted = False
     try:
         while np.any((code == OK) & (steps < n_total)):
             if stop is not None and stop():
                 interrupted = True
                 break
-            run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
-                            agent, axis, t_event, active, rec, n_saved)
+            if fps is None:
+                run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
+                                agent, axis, t_event, active, rec, n_saved)
+            else:
+                run_batch_chunk_fast(X, steps, chunk_steps, n_total, dt, save_every, P, W, M,
+                                     code, agent, axis, t_event, active, rec, n_saved, FP)
             if progress is not None:
                 running = (code == OK) & (steps < n_total)
                 progress((steps[running].min() if running.any() else n_total) * dt,

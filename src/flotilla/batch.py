@@ -184,7 +184,7 @@ def run_batch_chunk_fast(X, steps, n_steps, n_total, dt, save_every, P, W, M, co
         n = min(n_steps, n_total - k0)
         x, done, c, a, ax, t_ev, act, r = run_chunk_fast(X[b].copy(), k0, n, dt, save_every,
                                                          params_at(P, b), watch_at(W, b),
-                                                         monitor_at(M, b), FP[b])
+                                                         monitor_at(M, b), FP[np.int64(b)])
         X[b, :] = x
         steps[b] = k0 + done
         active[b, k0:k0 + done] = act
@@ -525,6 +525,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                   "interrupted" if interrupted and k < n_total else "completed")
         m = compute(raw, s, p, dt, status)
         m["flotilla_version"] = __version__
+        m["faults"] = []  # as in a single run's metrics.json; a batch injects none
         m["seed"] = int(seeds[b])
         metrics.append(m)
         failures.append(failure)

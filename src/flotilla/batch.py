@@ -136,6 +136,26 @@ def copy_sample(rec, b, j, r, i):
     rec.integrals[b, j] = r.integrals[i]
 
 
+@njit(cache=True)
+def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
+           t_event, active, rec, n_saved):
+    """Write what one chunk of scenario b returned (state, step count, obstacle flags, the
+    samples on the save grid, the event) into the batch arrays."""
+    cap = rec.time.shape[1]
+    X[b, :] = x
+    steps[b] = k0 + done
+    active[b, k0:k0 + done] = act
+    m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
+    j0 = n_saved[b]
+    for i in range(min(m, cap - j0)):
+        copy_sample(rec, b, j0 + i, r, i)
+    n_saved[b] = min(j0 + m, cap)
+    code[b] = c
+    agent[b] = a
+    axis[b] = ax
+    t_event[b] = t_ev
+
+
 @njit(parallel=True, cache=True)
 def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, agent, axis,
                     t_event, active, rec, n_saved):
@@ -148,7 +168,6 @@ def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, a
     index a multiple of save_every) are kept; the extra last-good-state sample that
     :func:`~flotilla.simulate.run_chunk` appends after a failure is not.
     """
-    cap = rec.time.shape[1]
     for b in prange(X.shape[0]):
         if code[b] != OK or steps[b] >= n_total:
             continue
@@ -157,18 +176,8 @@ def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, a
         x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every,
                                                     params_at(P, b), watch_at(W, b),
                                                     monitor_at(M, b))
-        X[b, :] = x
-        steps[b] = k0 + done
-        active[b, k0:k0 + done] = act
-        m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
-        j0 = n_saved[b]
-        for i in range(min(m, cap - j0)):
-            copy_sample(rec, b, j0 + i, r, i)
-        n_saved[b] = min(j0 + m, cap)
-        code[b] = c
-        agent[b] = a
-        axis[b] = ax
-        t_event[b] = t_ev
+        absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
+               t_event, active, rec, n_saved)
 
 
 @njit(parallel=True, cache=True)
@@ -176,7 +185,6 @@ def run_batch_chunk_fast(X, steps, n_steps, n_total, dt, save_every, P, W, M, co
                          axis, t_event, active, rec, n_saved, FP):
     """:func:`run_batch_chunk` with the fast engine: ``FP`` is a typed list of the scenarios'
     :class:`~flotilla.fast.FastParams` (:func:`flotilla.fast.prepare`)."""
-    cap = rec.time.shape[1]
     for b in prange(X.shape[0]):
         if code[b] != OK or steps[b] >= n_total:
             continue
@@ -185,18 +193,8 @@ def run_batch_chunk_fast(X, steps, n_steps, n_total, dt, save_every, P, W, M, co
         x, done, c, a, ax, t_ev, act, r = run_chunk_fast(X[b].copy(), k0, n, dt, save_every,
                                                          params_at(P, b), watch_at(W, b),
                                                          monitor_at(M, b), FP[np.int64(b)])
-        X[b, :] = x
-        steps[b] = k0 + done
-        active[b, k0:k0 + done] = act
-        m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
-        j0 = n_saved[b]
-        for i in range(min(m, cap - j0)):
-            copy_sample(rec, b, j0 + i, r, i)
-        n_saved[b] = min(j0 + m, cap)
-        code[b] = c
-        agent[b] = a
-        axis[b] = ax
-        t_event[b] = t_ev
+        absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
+               t_event, active, rec, n_saved)
 
 
 # ---------------------------------------------------------------------------------------------

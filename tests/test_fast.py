@@ -92,6 +92,69 @@ def test_grid_axes_detects_tensor_grids_only():
     assert fast.prepare(p._replace(rbf_centres=moved)).c[fast.SEP] == 0.0
 
 
+def _direct_axis(x, axis, width):
+    with np.errstate(over="ignore"):
+        return np.exp(-((x - axis) ** 2) / (2.0 * width))
+
+
+def test_axis_gaussians_recurrence_equals_direct():
+    """The product recurrence on a uniform axis equals one exponential per node to 1e-13
+    relative where the exponent A = (x - c_k)^2 / (2J) is at most 50 (scaled by A/50 beyond:
+    the direct exp(-A) carries the rounding of A too), inside, at and beyond the ends of the axis; far outside
+    (some exponent above REC_MAX_EXPONENT), non-finite x and non-uniform axes take the direct
+    path (equal bit for bit)."""
+    p, _ = _params(None)
+    fp = fast.prepare(p)
+    assert np.all(fp.axis_rec[:, 0] > 0.0)  # the paper's three axes are uniform
+    assert np.all(fast.prepare(p, recurrence=False).axis_rec == 0.0)
+    assert fast.uniform_step(np.array([0.0, 1.0, 2.5])) == 0.0
+    assert fast.uniform_step(np.array([0.0, 1.0])) == 0.0
+    assert fast.uniform_step(np.linspace(-2.0, 8.0, 7)) > 0.0
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    cases = [(fp.axis_u, 0, (-2.0, 8.0)), (fp.axis_v, 1, (-2.5, 2.5)),
+             (fp.axis_r, 2, (-2.0, 2.0)),
+             (np.linspace(-3.0, 3.0, 15), None, (-3.0, 3.0))]
+    for width in (p.rbf_width, 0.3, 2.7):
+        for axis, row, (lo, hi) in cases:
+            n = axis.size
+            if row is None:
+                d = fast.uniform_step(axis)
+                rec = np.array([[d, np.exp(-d * d / (2 * width)), np.exp(-d * d / width)]])
+                row = 0
+            else:
+                d = axis[1] - axis[0]
+                rec = np.zeros((3, 3))
+                rec[row] = (d, np.exp(-d * d / (2 * width)), np.exp(-d * d / width))
+            span = hi - lo
+            xs = np.concatenate([rng.uniform(lo - span, hi + span, 400), axis,
+                                 axis + 0.5 * d, [lo - 30.0, hi + 30.0, 1e300, -1e300]])
+            out = np.zeros((1, 1, n))
+            for x in xs:
+                fast.axis_gaussians(x, axis, rec, row, 1.0 / (2.0 * width), out, 0, 0)
+                ref = _direct_axis(x, axis, width)
+                # exp(-A) itself is only defined to ~A ulp by the rounding of its argument A:
+                # 1e-13 relative up to A = 50 (values above 2e-22), proportionally beyond.
+                with np.errstate(over="ignore"):
+                    expo = (x - axis) ** 2 / (2.0 * width)
+                big = ref > 1e-250
+                rel = np.abs(out[0, 0][big] / ref[big] - 1.0)
+                assert np.all(rel <= 1e-13 * np.maximum(1.0, expo[big] / 50.0)), (x, rel)
+                np.testing.assert_allclose(out[0, 0][~big], ref[~big], rtol=0.0, atol=1e-250)
+                core = big & (expo <= 50.0)
+                if core[big].any():
+                    worst = max(worst, float(np.max(rel[core[big]])))
+            far = hi + np.sqrt(2.0 * width * fast.REC_MAX_EXPONENT) + span + 1.0
+            for x in (far, lo - far, np.nan, np.inf):
+                fast.axis_gaussians(x, axis, rec, row, 1.0 / (2.0 * width), out, 0, 0)
+                direct = np.zeros((1, 1, n))
+                fast.axis_gaussians(x, axis, np.zeros((3, 3)), row, 1.0 / (2.0 * width),
+                                    direct, 0, 0)
+                np.testing.assert_array_equal(out, direct)
+    WORST["recurrence vs exp"] = worst
+    assert worst < 1e-13
+
+
 def _work_at(t, x, fp):
     ws = fast.new_work(fp, 0.01)
     fast.evaluate(t, x, fp, ws)

@@ -79,6 +79,7 @@ class FastParams(NamedTuple):
     axis_u: np.ndarray  #: grid axes of the centres (u-major tensor grid), or length 0
     axis_v: np.ndarray
     axis_r: np.ndarray
+    axis_rec: np.ndarray  #: (3, 3) per axis [d, exp(-d^2/(2J)), exp(-d^2/J)], d = 0: direct
 
 
 def grid_axes(centres):
@@ -105,6 +106,21 @@ def grid_axes(centres):
     return au, av, ar
 
 
+def uniform_step(axis) -> float:
+    """The spacing d of ``axis`` if it has at least 3 nodes c_k = c_0 + k d (d > 0, to 4 ulp
+    of its largest magnitude, as ``np.linspace`` builds them), else 0."""
+    axis = np.asarray(axis, dtype=np.float64)
+    n = axis.shape[0]
+    if n < 3 or not np.all(np.isfinite(axis)):
+        return 0.0
+    d = (axis[-1] - axis[0]) / (n - 1)
+    tol = 4.0 * np.finfo(np.float64).eps * float(np.max(np.abs(axis)))
+    ideal = axis[0] + d * np.arange(n)
+    if not d > 0.0 or float(np.max(np.abs(axis - ideal))) > tol:
+        return 0.0
+    return float(d)
+
+
 @jit
 def _slot_offsets(offsets, heading):
     """R2(psi_r) l_i with the products of formation.reference.slots (eq. 42)."""
@@ -117,9 +133,11 @@ def _slot_offsets(offsets, heading):
     return out
 
 
-def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> FastParams:
+def prepare(p, cell_min: int = CELL_MIN, separable: bool = True,
+            recurrence: bool = True) -> FastParams:
     """The :class:`FastParams` of ``p``. ``cell_min``: fleets this large use the cell list;
-    ``separable=False`` forces the direct RBF path (tests)."""
+    ``separable=False`` forces the direct RBF path, ``recurrence=False`` one exponential per
+    node of each grid axis (:func:`axis_gaussians`; tests)."""
     c = np.zeros(N_CONST)
     for idx, value in ((C1, p.c1), (C2, p.c2), (KREP, p.k_rep), (RSAFE, p.r_safe),
                        (REMEDY, p.saddle_remedy), (SGAIN, p.saddle_gain),
@@ -132,16 +150,21 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> FastParams:
     c[KC3L] = p.kc3 * p.lx ** p.kr
     axes = grid_axes(p.rbf_centres) if separable else None
     empty = np.zeros(0)
+    rec = np.zeros((3, 3))
     if axes is None:
         au = av = ar = empty
     else:
         au, av, ar = axes
         c[SEP] = 1.0
+        for k, axis in enumerate(axes):
+            d = uniform_step(axis) if recurrence else 0.0
+            if d > 0.0:
+                rec[k] = (d, np.exp(-d * d / (2.0 * p.rbf_width)), np.exp(-d * d / p.rbf_width))
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     return FastParams(c, f64(p.mass), f64(p.damp_lin), f64(p.damp_quad),
                       _slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
                       f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
-                      f64(p.rbf_centres), f64(au), f64(av), f64(ar))
+                      f64(p.rbf_centres), f64(au), f64(av), f64(ar), rec)
 
 
 # ---------------------------------------------------------------------------
@@ -168,6 +191,54 @@ def sig(x, a):
 def wrap_angle(x):
     """Wrap into (-pi, pi], as control.funnel.wrap_angle."""
     return np.pi - np.mod(np.pi - x, 2.0 * np.pi)
+
+
+#: Largest exponent (x - c_k)^2 / (2J) of an axis for which the recurrence is used: every
+#: Gaussian of the axis is then above exp(-600) ~ 1e-261, a normal number, so no product of
+#: the recurrence underflows or overflows.
+REC_MAX_EXPONENT = 600.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def axis_gaussians(x, ax, rec, row, inv_two_j, out, i, s):
+    """out[i, s, k] = exp(-(x - c_k)^2 / (2J)) for the nodes c_k of one grid axis (the
+    per-axis factors of eq. 7). ``rec[row]`` = [d, Q, C] (FastParams.axis_rec).
+
+    On a uniform axis (d > 0: c_k = c_0 + k d) by recurrence from the nearest node k*: with
+    t = x - c_k*, E = exp(d t / J), Q = exp(-d^2 / (2J)), C = exp(-d^2 / J),
+    g_{k*+m+1} = g_{k*+m} E Q C^m and g_{k*-m-1} = g_{k*-m} Q C^m / E (exact: the exponents
+    differ by -((x - c_k -+ d)^2 - (x - c_k)^2) / (2J)). Two exponentials per axis instead of
+    one per node; the rounding grows with the number of factors, a few 1e-15 relative for
+    the paper's 7-node axes (tests/test_fast.py). Direct when d = 0, or when some exponent
+    exceeds REC_MAX_EXPONENT (or is NaN)."""
+    n = ax.shape[0]
+    d = rec[row, 0]
+    t0 = x - ax[0]
+    t1 = x - ax[n - 1]
+    if d > 0.0 and max(t0 * t0, t1 * t1) * inv_two_j <= REC_MAX_EXPONENT:
+        k = min(max(int(np.floor(t0 / d + 0.5)), 0), n - 1)
+        tk = x - ax[k]
+        gk = np.exp(-(tk * tk) * inv_two_j)
+        e = np.exp((2.0 * inv_two_j) * d * tk)
+        out[i, s, k] = gk
+        q = rec[row, 1]
+        cc = rec[row, 2]
+        r = e * q
+        g = gk
+        for kk in range(k + 1, n):
+            g *= r
+            out[i, s, kk] = g
+            r *= cc
+        r = q / e
+        g = gk
+        for kk in range(k - 1, -1, -1):
+            g *= r
+            out[i, s, kk] = g
+            r *= cc
+        return
+    for kk in range(n):
+        dd = x - ax[kk]
+        out[i, s, kk] = np.exp(-(dd * dd) * inv_two_j)
 
 
 # ---------------------------------------------------------------------------
@@ -694,7 +765,13 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
     qs, ps, psis, psidd = ws.qs, ws.ps, ws.psis, ws.psidd
     phi, g, fu, fv, fr, kk, out = ws.phi, ws.g, ws.fu, ws.fv, ws.fr, ws.kk, ws.out
     c, mass, dl, dq, cen = fp.c, fp.mass, fp.damp_lin, fp.damp_quad, fp.centres
-    au, av, ar = fp.axis_u, fp.axis_v, fp.axis_r
+    au, av, ar, arec = fp.axis_u, fp.axis_v, fp.axis_r, fp.axis_rec
+    inv_two_j = 1.0 / (2.0 * c[WIDTH])
+    norm = 1.0 / np.sqrt(2.0 * np.pi * c[WIDTH])  # phi = g_u g_v g_r norm (eq. 7)
+    inv_2pij = 1.0 / (2.0 * np.pi * c[WIDTH])  # phi_a . phi_b = (products of axes) inv_2pij
+    im0 = 1.0 / mass[0]
+    im1 = 1.0 / mass[1]
+    im2 = 1.0 / mass[2]
     h6 = h / 6.0
     alpha = wc[20]
     lam = c[LAM]
@@ -761,19 +838,21 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             cp = np.cos(psi)
             sp = np.sin(psi)
             # e1 (eq. 18), z1 (eq. 48), h (eq. 22), nu_c (eq. 49) in the earth frame, then R^T.
-            mdm = md / m
+            # Divisions only where needed: 1/m once, hi = 1/h = (m^2 - e^2)/m.
+            inv_m = 1.0 / m
+            mdm = md * inv_m
             e0 = ys[0] - qx
             e1 = ys[1] - qy
             e2 = wrap_angle(ys[2] - psid)
-            z0 = atanh(e0 / m)
-            z1 = atanh(e1 / m)
-            z2 = atanh(e2 / m)
-            h0 = m / (m * m - e0 * e0)
-            h1 = m / (m * m - e1 * e1)
-            h2 = m / (m * m - e2 * e2)
-            E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) / h0
-            E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h1
-            E2 = psid_dot + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) / h2
+            z0 = atanh(e0 * inv_m)
+            z1 = atanh(e1 * inv_m)
+            z2 = atanh(e2 * inv_m)
+            hi0 = (m * m - e0 * e0) * inv_m
+            hi1 = (m * m - e1 * e1) * inv_m
+            hi2 = (m * m - e2 * e2) * inv_m
+            E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) * hi0
+            E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) * hi1
+            E2 = psid_dot + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) * hi2
             nc0 = cp * E0 + sp * E1
             nc1 = -sp * E0 + cp * E1
             nc2 = E2
@@ -792,17 +871,9 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             width = c[WIDTH]
             sep = c[SEP] == 1.0
             if sep:
-                two_j = 2.0 * width
-                for a in range(au.shape[0]):
-                    dd = u - au[a]
-                    fu[i, s, a] = np.exp(-(dd * dd) / two_j)
-                for a in range(av.shape[0]):
-                    dd = v - av[a]
-                    fv[i, s, a] = np.exp(-(dd * dd) / two_j)
-                for a in range(ar.shape[0]):
-                    dd = r - ar[a]
-                    fr[i, s, a] = np.exp(-(dd * dd) / two_j)
-                norm = 1.0 / np.sqrt(2.0 * np.pi * width)
+                axis_gaussians(u, au, arec, 0, inv_two_j, fu, i, s)
+                axis_gaussians(v, av, arec, 1, inv_two_j, fv, i, s)
+                axis_gaussians(r, ar, arec, 2, inv_two_j, fr, i, s)
                 j = 0
                 for a in range(au.shape[0]):
                     gu = fu[i, s, a] * norm
@@ -924,7 +995,7 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                         dw = 0.0
                         for a in range(ar.shape[0]):
                             dw += fr[i, rr, a] * fr[i, s, a]
-                        dot = du * dv * dw / (2.0 * np.pi * width)
+                        dot = du * dv * dw * inv_2pij
                     else:
                         dot = 0.0
                         for j in range(n_p):
@@ -937,23 +1008,27 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             ee0 = u - nc0
             ee1 = v - nc1
             ee2 = r - nc2
-            hz0 = h0 * z0
-            hz1 = h1 * z1
-            hz2 = h2 * z2
-            mu0 = mass[0] * (-f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr))
-            mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
-            mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
+            hz0 = z0 / hi0
+            hz1 = z1 / hi1
+            hz2 = z2 / hi2
+            # mu = M a (eq. 50); the dynamics below use a = M^-1 mu directly.
+            acc0 = -f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr)
+            acc1 = -f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr)
+            acc2 = -f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr)
+            mu0 = mass[0] * acc0
+            mu1 = mass[1] * acc1
+            mu2 = mass[2] * acc2
             # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
-            ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
-            ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
+            ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) * im0
+            ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) * im1
             ft2 = ((-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r)
-                   / mass[2])
+                   * im2)
             kk[i, s, 0] = cp * u + (-sp) * v
             kk[i, s, 1] = sp * u + cp * v
             kk[i, s, 2] = r
-            kk[i, s, 3] = ft0 + mu0 / mass[0]
-            kk[i, s, 4] = ft1 + mu1 / mass[1]
-            kk[i, s, 5] = ft2 + mu2 / mass[2]
+            kk[i, s, 3] = ft0 + acc0
+            kk[i, s, 4] = ft1 + acc1
+            kk[i, s, 5] = ft2 + acc2
             kk[i, s, 6] = nf0
             kk[i, s, 7] = nf1
             kk[i, s, 8] = nf2
@@ -966,9 +1041,9 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             ch2 = r - ys[14]
             kc3l = c[KC3L]
             k3 = c[K3]
-            kk[i, s, 12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
-            kk[i, s, 13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
-            kk[i, s, 14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
+            kk[i, s, 12] = f0 + acc0 + k3 * ch0 + kc3l * sig(ch0, kr)
+            kk[i, s, 13] = f1 + acc1 + k3 * ch1 + kc3l * sig(ch1, kr)
+            kk[i, s, 14] = f2 + acc2 + k3 * ch2 + kc3l * sig(ch2, kr)
             cl = c[COMP] * lx
             g[i, s, 0] = ee0 + cl * ch0
             g[i, s, 1] = ee1 + cl * ch1

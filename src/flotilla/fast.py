@@ -784,6 +784,11 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
     for i in range(n):
         _load(x, i, n, n_p, y)
         w0 = 20 * n + 3 * n_p * i
+        # The agent's W (P, 3) row-major in x and x_new, and its features, as views: one
+        # reference count per agent, and loops over them index from 0 (see W^T phi below).
+        wx = x[w0:w0 + 3 * n_p]
+        wn = x_new[w0:w0 + 3 * n_p]
+        phi_i = phi[i]
         for it in range(first, 5):
             if it < 4:
                 s = it
@@ -810,13 +815,11 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                     g20, g21, g22 = b2 * g[i, 2, 0], b2 * g[i, 2, 1], b2 * g[i, 2, 2]
                     g30, g31, g32 = b3 * g[i, 3, 0], b3 * g[i, 3, 1], b3 * g[i, 3, 2]
                     for j in range(n_p):
-                        p0, p1, p2, p3 = phi[i, 0, j], phi[i, 1, j], phi[i, 2, j], phi[i, 3, j]
-                        a = w0 + 3 * j
-                        x_new[a] = alpha * x[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
-                        x_new[a + 1] = (alpha * x[a + 1] + p0 * g01 + p1 * g11 + p2 * g21
-                                        + p3 * g31)
-                        x_new[a + 2] = (alpha * x[a + 2] + p0 * g02 + p1 * g12 + p2 * g22
-                                        + p3 * g32)
+                        p0, p1, p2, p3 = phi_i[0, j], phi_i[1, j], phi_i[2, j], phi_i[3, j]
+                        a = 3 * j
+                        wn[a] = alpha * wx[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
+                        wn[a + 1] = alpha * wx[a + 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
+                        wn[a + 2] = alpha * wx[a + 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
                 else:
                     for j in range(NV):
                         ys[j] = y[j]
@@ -889,95 +892,54 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                     dv = v - cen[j, 1]
                     dr = r - cen[j, 2]
                     phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
-            # W_s^T phi_s (module docstring).
-            # W_s^T phi_s: four interleaved partial sums per column (the order of the sum
-            # differs from linalg.tmatvec by round-off only; it breaks the chain of adds).
-            if use_new:
-                a0 = 0.0
-                a1 = 0.0
-                a2 = 0.0
-                b0_ = 0.0
-                b1_ = 0.0
-                b2_ = 0.0
-                c0_ = 0.0
-                c1_ = 0.0
-                c2_ = 0.0
-                d0_ = 0.0
-                d1_ = 0.0
-                d2_ = 0.0
-                j = 0
-                while j + 4 <= n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    pb = phi[i, s, j + 1]
-                    pc = phi[i, s, j + 2]
-                    pd = phi[i, s, j + 3]
-                    a0 += x_new[wq] * pa
-                    a1 += x_new[wq + 1] * pa
-                    a2 += x_new[wq + 2] * pa
-                    b0_ += x_new[wq + 3] * pb
-                    b1_ += x_new[wq + 4] * pb
-                    b2_ += x_new[wq + 5] * pb
-                    c0_ += x_new[wq + 6] * pc
-                    c1_ += x_new[wq + 7] * pc
-                    c2_ += x_new[wq + 8] * pc
-                    d0_ += x_new[wq + 9] * pd
-                    d1_ += x_new[wq + 10] * pd
-                    d2_ += x_new[wq + 11] * pd
-                    j += 4
-                while j < n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    a0 += x_new[wq] * pa
-                    a1 += x_new[wq + 1] * pa
-                    a2 += x_new[wq + 2] * pa
-                    j += 1
-                f0 = (a0 + b0_) + (c0_ + d0_)
-                f1 = (a1 + b1_) + (c1_ + d1_)
-                f2 = (a2 + b2_) + (c2_ + d2_)
-            else:
-                a0 = 0.0
-                a1 = 0.0
-                a2 = 0.0
-                b0_ = 0.0
-                b1_ = 0.0
-                b2_ = 0.0
-                c0_ = 0.0
-                c1_ = 0.0
-                c2_ = 0.0
-                d0_ = 0.0
-                d1_ = 0.0
-                d2_ = 0.0
-                j = 0
-                while j + 4 <= n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    pb = phi[i, s, j + 1]
-                    pc = phi[i, s, j + 2]
-                    pd = phi[i, s, j + 3]
-                    a0 += x[wq] * pa
-                    a1 += x[wq + 1] * pa
-                    a2 += x[wq + 2] * pa
-                    b0_ += x[wq + 3] * pb
-                    b1_ += x[wq + 4] * pb
-                    b2_ += x[wq + 5] * pb
-                    c0_ += x[wq + 6] * pc
-                    c1_ += x[wq + 7] * pc
-                    c2_ += x[wq + 8] * pc
-                    d0_ += x[wq + 9] * pd
-                    d1_ += x[wq + 10] * pd
-                    d2_ += x[wq + 11] * pd
-                    j += 4
-                while j < n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    a0 += x[wq] * pa
-                    a1 += x[wq + 1] * pa
-                    a2 += x[wq + 2] * pa
-                    j += 1
-                f0 = (a0 + b0_) + (c0_ + d0_)
-                f1 = (a1 + b1_) + (c1_ + d1_)
-                f2 = (a2 + b2_) + (c2_ + d2_)
+            # W_s^T phi_s (module docstring): four interleaved partial sums per column (the
+            # order of the sum differs from linalg.tmatvec by round-off only; it breaks the
+            # chain of adds). Through the agent's views wr and ph (indices from 0: no
+            # negative-index fix-up per access, so the loop vectorises; docs/engine.md).
+            wr = wn if use_new else wx
+            ph = phi_i[s]
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            b0_ = 0.0
+            b1_ = 0.0
+            b2_ = 0.0
+            c0_ = 0.0
+            c1_ = 0.0
+            c2_ = 0.0
+            d0_ = 0.0
+            d1_ = 0.0
+            d2_ = 0.0
+            j = 0
+            while j + 4 <= n_p:
+                wq = 3 * j
+                pa = ph[j]
+                pb = ph[j + 1]
+                pc = ph[j + 2]
+                pd = ph[j + 3]
+                a0 += wr[wq] * pa
+                a1 += wr[wq + 1] * pa
+                a2 += wr[wq + 2] * pa
+                b0_ += wr[wq + 3] * pb
+                b1_ += wr[wq + 4] * pb
+                b2_ += wr[wq + 5] * pb
+                c0_ += wr[wq + 6] * pc
+                c1_ += wr[wq + 7] * pc
+                c2_ += wr[wq + 8] * pc
+                d0_ += wr[wq + 9] * pd
+                d1_ += wr[wq + 10] * pd
+                d2_ += wr[wq + 11] * pd
+                j += 4
+            while j < n_p:
+                wq = 3 * j
+                pa = ph[j]
+                a0 += wr[wq] * pa
+                a1 += wr[wq + 1] * pa
+                a2 += wr[wq + 2] * pa
+                j += 1
+            f0 = (a0 + b0_) + (c0_ + d0_)
+            f1 = (a1 + b1_) + (c1_ + d1_)
+            f2 = (a2 + b2_) + (c2_ + d2_)
             if s > 0:
                 a_s = wc[s]
                 f0 *= a_s

@@ -278,6 +278,35 @@ def _cloud(n, rng):
     return q
 
 
+def test_repulsion_distance_prefilter_is_exact():
+    """The squared-distance bound that skips the square root of far pairs (fast._cut2) never
+    skips a pair with sqrt(d^2) <= R_s: pairs at, just inside and just beyond R_s get the
+    force of the plain formula (eq. 45, d = sqrt(d^2), on iff 0 < d <= R_s), bit for bit."""
+    r = 5.0
+    k = 2.0
+    base = np.array([3.0, -7.0])
+    q = [base]
+    for ang in np.linspace(0.0, 2.0 * np.pi, 13)[:-1]:
+        for rad in np.nextafter(r, 0.0), r, np.nextafter(r, 10.0), r * (1 + 3e-16):
+            q.append(base + rad * np.array([np.cos(ang), np.sin(ang)]))
+    q = np.array(q)
+    got = np.zeros_like(q)
+    fast.repulsion_all_pairs(q, k, r, got)
+    want = np.zeros_like(q)
+    for i in range(q.shape[0]):
+        for j in range(q.shape[0]):
+            if i != j:
+                dx, dy = q[i] - q[j]
+                d = np.sqrt(dx * dx + dy * dy)
+                if 0.0 < d <= r:
+                    g = 0.5 * k / (d * d * d)
+                    want[i] += (g * dx, g * dy)
+    np.testing.assert_array_equal(got, want)
+    assert np.count_nonzero(want[0]) > 0  # some ring points are on, some off
+    on = [np.sqrt(np.sum((p - base) ** 2)) <= r for p in q[1:]]
+    assert any(on) and not all(on)
+
+
 @pytest.mark.parametrize("n", [50, 300])
 def test_cell_list_equals_all_pairs(n):
     rng = np.random.default_rng(n)

@@ -317,7 +317,10 @@ def build_cells(pos, radius, cl):
 def _pair_force(q, i, j, k, r_safe, out):
     dx = q[i, 0] - q[j, 0]
     dy = q[i, 1] - q[j, 1]
-    d = np.sqrt(dx * dx + dy * dy)
+    d2 = dx * dx + dy * dy
+    if d2 > _cut2(r_safe):  # surely beyond R_s: no square root (see _cut2)
+        return
+    d = np.sqrt(d2)
     if 0.0 < d <= r_safe:
         g = 0.5 * k / (d * d * d)
         out[i, 0] += g * dx
@@ -327,10 +330,19 @@ def _pair_force(q, i, j, k, r_safe, out):
 
 
 @jit
+def _cut2(r_safe):
+    """A bound on the squared distance beyond which sqrt(d2) > r_safe for sure (the margin
+    covers the rounding of r_safe^2 and of the square root), so the exact test
+    0 < sqrt(d2) <= r_safe is needed only below it; NaN fails the bound and takes the test."""
+    return r_safe * r_safe * (1.0 + 1e-12)
+
+
+@jit
 def repulsion_all_pairs(q, k, r_safe, out):
     """s_i of eq. 45 into ``out`` (N, 2), all pairs, the sums in the order of
     formation.potential.agent_repulsion."""
     n = q.shape[0]
+    cut2 = _cut2(r_safe)
     for i in range(n):
         sx = 0.0
         sy = 0.0
@@ -339,7 +351,10 @@ def repulsion_all_pairs(q, k, r_safe, out):
                 continue
             dx = q[i, 0] - q[j, 0]
             dy = q[i, 1] - q[j, 1]
-            d = np.sqrt(dx * dx + dy * dy)
+            d2 = dx * dx + dy * dy
+            if d2 > cut2:
+                continue
+            d = np.sqrt(d2)
             if 0.0 < d <= r_safe:
                 g = 0.5 * k / (d * d * d)
                 sx += g * dx

@@ -100,7 +100,8 @@ def _direct_axis(x, axis, width):
 def test_axis_gaussians_recurrence_equals_direct():
     """The product recurrence on a uniform axis equals one exponential per node to 1e-13
     relative where the exponent A = (x - c_k)^2 / (2J) is at most 50 (scaled by A/50 beyond:
-    the direct exp(-A) carries the rounding of A too), inside, at and beyond the ends of the axis; far outside
+    the direct exp(-A) carries the rounding of A too), inside, at and beyond the ends of the
+    axis; far outside
     (some exponent above REC_MAX_EXPONENT), non-finite x and non-uniform axes take the direct
     path (equal bit for bit)."""
     p, _ = _params(None)

@@ -1,6 +1,7 @@
 """A/B of the fast engine against an earlier revision of it, in one process.
 
     PYTHONPATH=src python tools/ab_fast.py [--rev 4f9eda5] [--steps 2000] [--reps 3]
+                                           [--lattice N]
 
 The earlier ``src/flotilla/fast.py`` is taken from git (``--rev``), written to a temporary
 module (its relative imports made absolute) and compiled next to the working tree's
@@ -8,6 +9,8 @@ module (its relative imports made absolute) and compiled next to the working tre
 initial state for ``--steps`` RK4 steps, alternately ``--reps`` times; printed: the smallest
 CPU (process) and wall time per step of each, and the largest relative difference of the
 final states, field by field (|a - b| / max |b| over the field, as tests/test_fast.py).
+``--lattice N``: instead, N agents on the square lattice of tools/large_n.py (6 m spacing, no
+obstacles), the cell list from 64 agents.
 """
 
 import argparse
@@ -47,14 +50,28 @@ def main():
     ap.add_argument("--rev", default="4f9eda5")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--lattice", type=int, default=0, metavar="N")
     args = ap.parse_args()
     old = load_rev(args.rev)
     sc = flotilla.load_scenario("paper")
     p, w = sc.params()
     dt = sc["simulation"]["dt"]
+    if args.lattice:
+        sys.path.insert(0, os.path.dirname(__file__))
+        from large_n import lattice
+
+        n = args.lattice
+        off = lattice(n, 6.0)
+        p = p._replace(offsets=off, obstacles=np.zeros((0, 3)))
+        rng = np.random.default_rng(n)
+        q0 = p.ref_position + off
+        pose = np.column_stack([q0 + rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.2, 0.2, n)])
+        x0 = initial_state(p, pose, np.zeros((n, 3)), pose[:, :2].copy(),
+                           np.tile(p.ref_velocity, (n, 1)), "fast")
+    else:
+        x0 = initial_state(p, **sc.initial(), engine="fast")
     n, n_p = p.offsets.shape[0], p.rbf_centres.shape[0]
     k = p.obstacles.shape[0]
-    x0 = initial_state(p, **sc.initial(), engine="fast")
     engines = {f"prev {args.rev}": old, "work tree": fast}
     fps = {name: mod.prepare(p) for name, mod in engines.items()}
     best = {name: (np.inf, np.inf) for name in engines}
@@ -70,10 +87,12 @@ def main():
             assert out[1] == args.steps and out[2] == 0, out[1:4]
             best[name] = (min(best[name][0], c1), min(best[name][1], w1))
             final[name] = out[0]
-    print(f"paper scenario, {n} agents, {args.steps} steps of {dt:g} s, best of {args.reps}")
+    what = "lattice" if args.lattice else "paper scenario"
+    print(f"{what}, {n} agents, {args.steps} steps of {dt:g} s, best of {args.reps}")
     for name, (c, wl) in best.items():
         print(f"  {name:14s} cpu {1e6 * c / args.steps:7.2f} us/step   wall "
-              f"{1e6 * wl / args.steps:7.2f} us/step   (500 s run: cpu {c * 50000 / args.steps:5.2f} s)")
+              f"{1e6 * wl / args.steps:7.2f} us/step   "
+              f"(x 50,000 steps: cpu {c * 50000 / args.steps:5.2f} s)")
     names = list(engines)
     a = unpack(final[names[1]], n, n_p)._asdict()
     b = unpack(final[names[0]], n, n_p)._asdict()

@@ -7,7 +7,8 @@ The earlier ``src/flotilla/fast.py`` is taken from git (``--rev``), written to a
 module (its relative imports made absolute) and compiled next to the working tree's
 ``flotilla.fast``. Both integrate the bundled paper scenario (CNL-FC, 10 agents) from the same
 initial state for ``--steps`` RK4 steps, alternately ``--reps`` times; printed: the smallest
-CPU (process) and wall time per step of each, and the largest relative difference of the
+CPU (process) and wall time per step of each, the median and range of the per-repetition
+CPU-time ratios (the machine is shared: many short repetitions beat one long one), and the largest relative difference of the
 final states, field by field (|a - b| / max |b| over the field, as tests/test_fast.py).
 ``--lattice N``: instead, N agents on the square lattice of tools/large_n.py (6 m spacing, no
 obstacles), the cell list from 64 agents.
@@ -75,10 +76,12 @@ def main():
     engines = {f"prev {args.rev}": old, "work tree": fast}
     fps = {name: mod.prepare(p) for name, mod in engines.items()}
     best = {name: (np.inf, np.inf) for name in engines}
+    ratios = []
     final = {}
     for name, mod in engines.items():  # compile
         mod.run_chunk_fast(x0, 0, 2, dt, 1000, p, w, new_monitor(n, k), fps[name])
     for _ in range(args.reps):
+        cpu = []
         for name, mod in engines.items():
             mon = new_monitor(n, k)
             w0, c0 = time.perf_counter(), time.process_time()
@@ -87,6 +90,8 @@ def main():
             assert out[1] == args.steps and out[2] == 0, out[1:4]
             best[name] = (min(best[name][0], c1), min(best[name][1], w1))
             final[name] = out[0]
+            cpu.append(c1)
+        ratios.append(cpu[0] / cpu[1])
     what = "lattice" if args.lattice else "paper scenario"
     print(f"{what}, {n} agents, {args.steps} steps of {dt:g} s, best of {args.reps}")
     for name, (c, wl) in best.items():
@@ -105,7 +110,9 @@ def main():
         print(f"  max rel. difference {key:14s} {d:.2e}")
     print(f"  max rel. difference over the state {worst:.2e}")
     ratio = best[names[0]][0] / best[names[1]][0]
-    print(f"  speed-up (cpu) {ratio:.2f}x")
+    print(f"  speed-up (cpu, best of each) {ratio:.2f}x; per repetition (prev / new, run "
+          f"back to back): median {np.median(ratios):.2f}x, range {min(ratios):.2f}-"
+          f"{max(ratios):.2f}x")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,9 @@ the same equations (each function names them) in the form that runs fast:
   :func:`flotilla.learning.rbf.grid_centres` builds them) with the one width J of eq. 7,
   phi_j = g_u(u) g_v(v) g_r(r) / sqrt(2 pi J) with per-axis Gaussians: 7 + 7 + 3 exponentials
   instead of 147, and phi_a . phi_b = (g_u,a . g_u,b)(g_v,a . g_v,b)(g_r,a . g_r,b)/(2 pi J).
-  Other centres take the direct path (one exponential per node).
+  Other centres take the direct path (one exponential per node). On a uniform axis the
+  per-axis Gaussians follow a product recurrence from the nearest node (two exponentials per
+  axis; :func:`axis_gaussians`).
 * **Weight law linear in W (eq. 54).** W_dot = lam (phi g^T) - lam k4 W with g = e2 + c lx chi,
   so every RK4 stage value is W_s = a_s W + sum_{r<s} b_sr lam phi_r g_r^T and the step end
   W' = alpha W + sum_r beta_r lam phi_r g_r^T (:func:`weight_coefficients`). A stage needs
@@ -24,6 +26,9 @@ the same equations (each function names them) in the form that runs fast:
 * **Cheaper exact forms.** atanh(x) = 0.5 log1p(2x/(1-x)) (no cancellation near 0) and
   sig(x)^a = sign(x) exp(a log|x|) (0 at x = 0).
 * **No allocation in the step loop**: all buffers live in one :class:`Work` per chunk.
+* **Loops that vectorise**: W^T phi and the W update index per-agent views of W and phi
+  from 0 (an offset index into the flat state keeps Numba's negative-index fix-up in the
+  loop, and the loop scalar).
 * **Cell list** for the agent-agent repulsion (acts only within R_s, eq. 45) and for the
   monitored minimum inter-agent distance once the fleet has ``cell_min`` agents or more
   (:func:`repulsion_cells`, :func:`min_pair_cells`): O(N) work per evaluation instead of

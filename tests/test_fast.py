@@ -92,6 +92,70 @@ def test_grid_axes_detects_tensor_grids_only():
     assert fast.prepare(p._replace(rbf_centres=moved)).c[fast.SEP] == 0.0
 
 
+def _direct_axis(x, axis, width):
+    with np.errstate(over="ignore"):
+        return np.exp(-((x - axis) ** 2) / (2.0 * width))
+
+
+def test_axis_gaussians_recurrence_equals_direct():
+    """The product recurrence on a uniform axis equals one exponential per node to 1e-13
+    relative where the exponent A = (x - c_k)^2 / (2J) is at most 50 (scaled by A/50 beyond:
+    the direct exp(-A) carries the rounding of A too), inside, at and beyond the ends of the
+    axis; far outside
+    (some exponent above REC_MAX_EXPONENT), non-finite x and non-uniform axes take the direct
+    path (equal bit for bit)."""
+    p, _ = _params(None)
+    fp = fast.prepare(p)
+    assert np.all(fp.axis_rec[:, 0] > 0.0)  # the paper's three axes are uniform
+    assert np.all(fast.prepare(p, recurrence=False).axis_rec == 0.0)
+    assert fast.uniform_step(np.array([0.0, 1.0, 2.5])) == 0.0
+    assert fast.uniform_step(np.array([0.0, 1.0])) == 0.0
+    assert fast.uniform_step(np.linspace(-2.0, 8.0, 7)) > 0.0
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    cases = [(fp.axis_u, 0, (-2.0, 8.0)), (fp.axis_v, 1, (-2.5, 2.5)),
+             (fp.axis_r, 2, (-2.0, 2.0)),
+             (np.linspace(-3.0, 3.0, 15), None, (-3.0, 3.0))]
+    for width in (p.rbf_width, 0.3, 2.7):
+        for axis, row, (lo, hi) in cases:
+            n = axis.size
+            if row is None:
+                d = fast.uniform_step(axis)
+                rec = np.array([[d, np.exp(-d * d / (2 * width)), np.exp(-d * d / width)]])
+                row = 0
+            else:
+                d = axis[1] - axis[0]
+                rec = np.zeros((3, 3))
+                rec[row] = (d, np.exp(-d * d / (2 * width)), np.exp(-d * d / width))
+            span = hi - lo
+            xs = np.concatenate([rng.uniform(lo - span, hi + span, 400), axis,
+                                 axis + 0.5 * d, [lo - 30.0, hi + 30.0, 1e300, -1e300]])
+            out = np.zeros((1, 1, n))
+            for x in xs:
+                fast.axis_gaussians(x, axis, rec, row, 1.0 / (2.0 * width), out, 0, 0)
+                ref = _direct_axis(x, axis, width)
+                # exp(-A) itself is only defined to ~A ulp by the rounding of its argument A:
+                # 1e-13 relative up to A = 50 (values above 2e-22), proportionally beyond.
+                with np.errstate(over="ignore"):
+                    expo = (x - axis) ** 2 / (2.0 * width)
+                big = ref > 1e-250
+                rel = np.abs(out[0, 0][big] / ref[big] - 1.0)
+                assert np.all(rel <= 1e-13 * np.maximum(1.0, expo[big] / 50.0)), (x, rel)
+                np.testing.assert_allclose(out[0, 0][~big], ref[~big], rtol=0.0, atol=1e-250)
+                core = big & (expo <= 50.0)
+                if core[big].any():
+                    worst = max(worst, float(np.max(rel[core[big]])))
+            far = hi + np.sqrt(2.0 * width * fast.REC_MAX_EXPONENT) + span + 1.0
+            for x in (far, lo - far, np.nan, np.inf):
+                fast.axis_gaussians(x, axis, rec, row, 1.0 / (2.0 * width), out, 0, 0)
+                direct = np.zeros((1, 1, n))
+                fast.axis_gaussians(x, axis, np.zeros((3, 3)), row, 1.0 / (2.0 * width),
+                                    direct, 0, 0)
+                np.testing.assert_array_equal(out, direct)
+    WORST["recurrence vs exp"] = worst
+    assert worst < 1e-13
+
+
 def _work_at(t, x, fp):
     ws = fast.new_work(fp, 0.01)
     fast.evaluate(t, x, fp, ws)
@@ -213,6 +277,35 @@ def _cloud(n, rng):
     q[1] = q[0]  # d = 0: no force
     q[3] = q[2] + np.array([5.0, 0.0])  # d = R_s exactly: force on
     return q
+
+
+def test_repulsion_distance_prefilter_is_exact():
+    """The squared-distance bound that skips the square root of far pairs (fast._cut2) never
+    skips a pair with sqrt(d^2) <= R_s: pairs at, just inside and just beyond R_s get the
+    force of the plain formula (eq. 45, d = sqrt(d^2), on iff 0 < d <= R_s), bit for bit."""
+    r = 5.0
+    k = 2.0
+    base = np.array([3.0, -7.0])
+    q = [base]
+    for ang in np.linspace(0.0, 2.0 * np.pi, 13)[:-1]:
+        for rad in np.nextafter(r, 0.0), r, np.nextafter(r, 10.0), r * (1 + 3e-16):
+            q.append(base + rad * np.array([np.cos(ang), np.sin(ang)]))
+    q = np.array(q)
+    got = np.zeros_like(q)
+    fast.repulsion_all_pairs(q, k, r, got)
+    want = np.zeros_like(q)
+    for i in range(q.shape[0]):
+        for j in range(q.shape[0]):
+            if i != j:
+                dx, dy = q[i] - q[j]
+                d = np.sqrt(dx * dx + dy * dy)
+                if 0.0 < d <= r:
+                    g = 0.5 * k / (d * d * d)
+                    want[i] += (g * dx, g * dy)
+    np.testing.assert_array_equal(got, want)
+    assert np.count_nonzero(want[0]) > 0  # some ring points are on, some off
+    on = [np.sqrt(np.sum((p - base) ** 2)) <= r for p in q[1:]]
+    assert any(on) and not all(on)
 
 
 @pytest.mark.parametrize("n", [50, 300])

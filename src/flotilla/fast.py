@@ -15,7 +15,9 @@ the same equations (each function names them) in the form that runs fast:
   :func:`flotilla.learning.rbf.grid_centres` builds them) with the one width J of eq. 7,
   phi_j = g_u(u) g_v(v) g_r(r) / sqrt(2 pi J) with per-axis Gaussians: 7 + 7 + 3 exponentials
   instead of 147, and phi_a . phi_b = (g_u,a . g_u,b)(g_v,a . g_v,b)(g_r,a . g_r,b)/(2 pi J).
-  Other centres take the direct path (one exponential per node).
+  Other centres take the direct path (one exponential per node). On a uniform axis the
+  per-axis Gaussians follow a product recurrence from the nearest node (two exponentials per
+  axis; :func:`axis_gaussians`).
 * **Weight law linear in W (eq. 54).** W_dot = lam (phi g^T) - lam k4 W with g = e2 + c lx chi,
   so every RK4 stage value is W_s = a_s W + sum_{r<s} b_sr lam phi_r g_r^T and the step end
   W' = alpha W + sum_r beta_r lam phi_r g_r^T (:func:`weight_coefficients`). A stage needs
@@ -24,6 +26,9 @@ the same equations (each function names them) in the form that runs fast:
 * **Cheaper exact forms.** atanh(x) = 0.5 log1p(2x/(1-x)) (no cancellation near 0) and
   sig(x)^a = sign(x) exp(a log|x|) (0 at x = 0).
 * **No allocation in the step loop**: all buffers live in one :class:`Work` per chunk.
+* **Loops that vectorise**: W^T phi and the W update index per-agent views of W and phi
+  from 0 (an offset index into the flat state keeps Numba's negative-index fix-up in the
+  loop, and the loop scalar).
 * **Cell list** for the agent-agent repulsion (acts only within R_s, eq. 45) and for the
   monitored minimum inter-agent distance once the fleet has ``cell_min`` agents or more
   (:func:`repulsion_cells`, :func:`min_pair_cells`): O(N) work per evaluation instead of
@@ -79,6 +84,7 @@ class FastParams(NamedTuple):
     axis_u: np.ndarray  #: grid axes of the centres (u-major tensor grid), or length 0
     axis_v: np.ndarray
     axis_r: np.ndarray
+    axis_rec: np.ndarray  #: (3, 3) per axis [d, exp(-d^2/(2J)), exp(-d^2/J)], d = 0: direct
 
 
 def grid_axes(centres):
@@ -105,6 +111,21 @@ def grid_axes(centres):
     return au, av, ar
 
 
+def uniform_step(axis) -> float:
+    """The spacing d of ``axis`` if it has at least 3 nodes c_k = c_0 + k d (d > 0, to 4 ulp
+    of its largest magnitude, as ``np.linspace`` builds them), else 0."""
+    axis = np.asarray(axis, dtype=np.float64)
+    n = axis.shape[0]
+    if n < 3 or not np.all(np.isfinite(axis)):
+        return 0.0
+    d = (axis[-1] - axis[0]) / (n - 1)
+    tol = 4.0 * np.finfo(np.float64).eps * float(np.max(np.abs(axis)))
+    ideal = axis[0] + d * np.arange(n)
+    if not d > 0.0 or float(np.max(np.abs(axis - ideal))) > tol:
+        return 0.0
+    return float(d)
+
+
 @jit
 def _slot_offsets(offsets, heading):
     """R2(psi_r) l_i with the products of formation.reference.slots (eq. 42)."""
@@ -117,9 +138,11 @@ def _slot_offsets(offsets, heading):
     return out
 
 
-def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> FastParams:
+def prepare(p, cell_min: int = CELL_MIN, separable: bool = True,
+            recurrence: bool = True) -> FastParams:
     """The :class:`FastParams` of ``p``. ``cell_min``: fleets this large use the cell list;
-    ``separable=False`` forces the direct RBF path (tests)."""
+    ``separable=False`` forces the direct RBF path, ``recurrence=False`` one exponential per
+    node of each grid axis (:func:`axis_gaussians`; tests)."""
     c = np.zeros(N_CONST)
     for idx, value in ((C1, p.c1), (C2, p.c2), (KREP, p.k_rep), (RSAFE, p.r_safe),
                        (REMEDY, p.saddle_remedy), (SGAIN, p.saddle_gain),
@@ -132,16 +155,21 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> FastParams:
     c[KC3L] = p.kc3 * p.lx ** p.kr
     axes = grid_axes(p.rbf_centres) if separable else None
     empty = np.zeros(0)
+    rec = np.zeros((3, 3))
     if axes is None:
         au = av = ar = empty
     else:
         au, av, ar = axes
         c[SEP] = 1.0
+        for k, axis in enumerate(axes):
+            d = uniform_step(axis) if recurrence else 0.0
+            if d > 0.0:
+                rec[k] = (d, np.exp(-d * d / (2.0 * p.rbf_width)), np.exp(-d * d / p.rbf_width))
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     return FastParams(c, f64(p.mass), f64(p.damp_lin), f64(p.damp_quad),
                       _slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
                       f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
-                      f64(p.rbf_centres), f64(au), f64(av), f64(ar))
+                      f64(p.rbf_centres), f64(au), f64(av), f64(ar), rec)
 
 
 # ---------------------------------------------------------------------------
@@ -168,6 +196,54 @@ def sig(x, a):
 def wrap_angle(x):
     """Wrap into (-pi, pi], as control.funnel.wrap_angle."""
     return np.pi - np.mod(np.pi - x, 2.0 * np.pi)
+
+
+#: Largest exponent (x - c_k)^2 / (2J) of an axis for which the recurrence is used: every
+#: Gaussian of the axis is then above exp(-600) ~ 1e-261, a normal number, so no product of
+#: the recurrence underflows or overflows.
+REC_MAX_EXPONENT = 600.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def axis_gaussians(x, ax, rec, row, inv_two_j, out, i, s):
+    """out[i, s, k] = exp(-(x - c_k)^2 / (2J)) for the nodes c_k of one grid axis (the
+    per-axis factors of eq. 7). ``rec[row]`` = [d, Q, C] (FastParams.axis_rec).
+
+    On a uniform axis (d > 0: c_k = c_0 + k d) by recurrence from the nearest node k*: with
+    t = x - c_k*, E = exp(d t / J), Q = exp(-d^2 / (2J)), C = exp(-d^2 / J),
+    g_{k*+m+1} = g_{k*+m} E Q C^m and g_{k*-m-1} = g_{k*-m} Q C^m / E (exact: the exponents
+    differ by -((x - c_k -+ d)^2 - (x - c_k)^2) / (2J)). Two exponentials per axis instead of
+    one per node; the rounding grows with the number of factors, a few 1e-15 relative for
+    the paper's 7-node axes (tests/test_fast.py). Direct when d = 0, or when some exponent
+    exceeds REC_MAX_EXPONENT (or is NaN)."""
+    n = ax.shape[0]
+    d = rec[row, 0]
+    t0 = x - ax[0]
+    t1 = x - ax[n - 1]
+    if d > 0.0 and max(t0 * t0, t1 * t1) * inv_two_j <= REC_MAX_EXPONENT:
+        k = min(max(int(np.floor(t0 / d + 0.5)), 0), n - 1)
+        tk = x - ax[k]
+        gk = np.exp(-(tk * tk) * inv_two_j)
+        e = np.exp((2.0 * inv_two_j) * d * tk)
+        out[i, s, k] = gk
+        q = rec[row, 1]
+        cc = rec[row, 2]
+        r = e * q
+        g = gk
+        for kk in range(k + 1, n):
+            g *= r
+            out[i, s, kk] = g
+            r *= cc
+        r = q / e
+        g = gk
+        for kk in range(k - 1, -1, -1):
+            g *= r
+            out[i, s, kk] = g
+            r *= cc
+        return
+    for kk in range(n):
+        dd = x - ax[kk]
+        out[i, s, kk] = np.exp(-(dd * dd) * inv_two_j)
 
 
 # ---------------------------------------------------------------------------
@@ -246,7 +322,10 @@ def build_cells(pos, radius, cl):
 def _pair_force(q, i, j, k, r_safe, out):
     dx = q[i, 0] - q[j, 0]
     dy = q[i, 1] - q[j, 1]
-    d = np.sqrt(dx * dx + dy * dy)
+    d2 = dx * dx + dy * dy
+    if d2 > _cut2(r_safe):  # surely beyond R_s: no square root (see _cut2)
+        return
+    d = np.sqrt(d2)
     if 0.0 < d <= r_safe:
         g = 0.5 * k / (d * d * d)
         out[i, 0] += g * dx
@@ -256,10 +335,19 @@ def _pair_force(q, i, j, k, r_safe, out):
 
 
 @jit
+def _cut2(r_safe):
+    """A bound on the squared distance beyond which sqrt(d2) > r_safe for sure (the margin
+    covers the rounding of r_safe^2 and of the square root), so the exact test
+    0 < sqrt(d2) <= r_safe is needed only below it; NaN fails the bound and takes the test."""
+    return r_safe * r_safe * (1.0 + 1e-12)
+
+
+@jit
 def repulsion_all_pairs(q, k, r_safe, out):
     """s_i of eq. 45 into ``out`` (N, 2), all pairs, the sums in the order of
     formation.potential.agent_repulsion."""
     n = q.shape[0]
+    cut2 = _cut2(r_safe)
     for i in range(n):
         sx = 0.0
         sy = 0.0
@@ -268,7 +356,10 @@ def repulsion_all_pairs(q, k, r_safe, out):
                 continue
             dx = q[i, 0] - q[j, 0]
             dy = q[i, 1] - q[j, 1]
-            d = np.sqrt(dx * dx + dy * dy)
+            d2 = dx * dx + dy * dy
+            if d2 > cut2:
+                continue
+            d = np.sqrt(d2)
             if 0.0 < d <= r_safe:
                 g = 0.5 * k / (d * d * d)
                 sx += g * dx
@@ -694,7 +785,13 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
     qs, ps, psis, psidd = ws.qs, ws.ps, ws.psis, ws.psidd
     phi, g, fu, fv, fr, kk, out = ws.phi, ws.g, ws.fu, ws.fv, ws.fr, ws.kk, ws.out
     c, mass, dl, dq, cen = fp.c, fp.mass, fp.damp_lin, fp.damp_quad, fp.centres
-    au, av, ar = fp.axis_u, fp.axis_v, fp.axis_r
+    au, av, ar, arec = fp.axis_u, fp.axis_v, fp.axis_r, fp.axis_rec
+    inv_two_j = 1.0 / (2.0 * c[WIDTH])
+    norm = 1.0 / np.sqrt(2.0 * np.pi * c[WIDTH])  # phi = g_u g_v g_r norm (eq. 7)
+    inv_2pij = 1.0 / (2.0 * np.pi * c[WIDTH])  # phi_a . phi_b = (products of axes) inv_2pij
+    im0 = 1.0 / mass[0]
+    im1 = 1.0 / mass[1]
+    im2 = 1.0 / mass[2]
     h6 = h / 6.0
     alpha = wc[20]
     lam = c[LAM]
@@ -707,6 +804,11 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
     for i in range(n):
         _load(x, i, n, n_p, y)
         w0 = 20 * n + 3 * n_p * i
+        # The agent's W (P, 3) row-major in x and x_new, and its features, as views: one
+        # reference count per agent, and loops over them index from 0 (see W^T phi below).
+        wx = x[w0:w0 + 3 * n_p]
+        wn = x_new[w0:w0 + 3 * n_p]
+        phi_i = phi[i]
         for it in range(first, 5):
             if it < 4:
                 s = it
@@ -733,13 +835,11 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                     g20, g21, g22 = b2 * g[i, 2, 0], b2 * g[i, 2, 1], b2 * g[i, 2, 2]
                     g30, g31, g32 = b3 * g[i, 3, 0], b3 * g[i, 3, 1], b3 * g[i, 3, 2]
                     for j in range(n_p):
-                        p0, p1, p2, p3 = phi[i, 0, j], phi[i, 1, j], phi[i, 2, j], phi[i, 3, j]
-                        a = w0 + 3 * j
-                        x_new[a] = alpha * x[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
-                        x_new[a + 1] = (alpha * x[a + 1] + p0 * g01 + p1 * g11 + p2 * g21
-                                        + p3 * g31)
-                        x_new[a + 2] = (alpha * x[a + 2] + p0 * g02 + p1 * g12 + p2 * g22
-                                        + p3 * g32)
+                        p0, p1, p2, p3 = phi_i[0, j], phi_i[1, j], phi_i[2, j], phi_i[3, j]
+                        a = 3 * j
+                        wn[a] = alpha * wx[a] + p0 * g00 + p1 * g10 + p2 * g20 + p3 * g30
+                        wn[a + 1] = alpha * wx[a + 1] + p0 * g01 + p1 * g11 + p2 * g21 + p3 * g31
+                        wn[a + 2] = alpha * wx[a + 2] + p0 * g02 + p1 * g12 + p2 * g22 + p3 * g32
                 else:
                     for j in range(NV):
                         ys[j] = y[j]
@@ -761,19 +861,21 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             cp = np.cos(psi)
             sp = np.sin(psi)
             # e1 (eq. 18), z1 (eq. 48), h (eq. 22), nu_c (eq. 49) in the earth frame, then R^T.
-            mdm = md / m
+            # Divisions only where needed: 1/m once, hi = 1/h = (m^2 - e^2)/m.
+            inv_m = 1.0 / m
+            mdm = md * inv_m
             e0 = ys[0] - qx
             e1 = ys[1] - qy
             e2 = wrap_angle(ys[2] - psid)
-            z0 = atanh(e0 / m)
-            z1 = atanh(e1 / m)
-            z2 = atanh(e2 / m)
-            h0 = m / (m * m - e0 * e0)
-            h1 = m / (m * m - e1 * e1)
-            h2 = m / (m * m - e2 * e2)
-            E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) / h0
-            E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) / h1
-            E2 = psid_dot + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) / h2
+            z0 = atanh(e0 * inv_m)
+            z1 = atanh(e1 * inv_m)
+            z2 = atanh(e2 * inv_m)
+            hi0 = (m * m - e0 * e0) * inv_m
+            hi1 = (m * m - e1 * e1) * inv_m
+            hi2 = (m * m - e2 * e2) * inv_m
+            E0 = pvx + mdm * e0 + (-k1 * z0 - kc1 * sig(z0, kr)) * hi0
+            E1 = pvy + mdm * e1 + (-k1 * z1 - kc1 * sig(z1, kr)) * hi1
+            E2 = psid_dot + mdm * e2 + (-k1 * z2 - kc1 * sig(z2, kr)) * hi2
             nc0 = cp * E0 + sp * E1
             nc1 = -sp * E0 + cp * E1
             nc2 = E2
@@ -792,17 +894,9 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             width = c[WIDTH]
             sep = c[SEP] == 1.0
             if sep:
-                two_j = 2.0 * width
-                for a in range(au.shape[0]):
-                    dd = u - au[a]
-                    fu[i, s, a] = np.exp(-(dd * dd) / two_j)
-                for a in range(av.shape[0]):
-                    dd = v - av[a]
-                    fv[i, s, a] = np.exp(-(dd * dd) / two_j)
-                for a in range(ar.shape[0]):
-                    dd = r - ar[a]
-                    fr[i, s, a] = np.exp(-(dd * dd) / two_j)
-                norm = 1.0 / np.sqrt(2.0 * np.pi * width)
+                axis_gaussians(u, au, arec, 0, inv_two_j, fu, i, s)
+                axis_gaussians(v, av, arec, 1, inv_two_j, fv, i, s)
+                axis_gaussians(r, ar, arec, 2, inv_two_j, fr, i, s)
                 j = 0
                 for a in range(au.shape[0]):
                     gu = fu[i, s, a] * norm
@@ -818,95 +912,54 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                     dv = v - cen[j, 1]
                     dr = r - cen[j, 2]
                     phi[i, s, j] = np.exp(-(du ** 2 + dv ** 2 + dr ** 2) / (2.0 * width)) / den
-            # W_s^T phi_s (module docstring).
-            # W_s^T phi_s: four interleaved partial sums per column (the order of the sum
-            # differs from linalg.tmatvec by round-off only; it breaks the chain of adds).
-            if use_new:
-                a0 = 0.0
-                a1 = 0.0
-                a2 = 0.0
-                b0_ = 0.0
-                b1_ = 0.0
-                b2_ = 0.0
-                c0_ = 0.0
-                c1_ = 0.0
-                c2_ = 0.0
-                d0_ = 0.0
-                d1_ = 0.0
-                d2_ = 0.0
-                j = 0
-                while j + 4 <= n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    pb = phi[i, s, j + 1]
-                    pc = phi[i, s, j + 2]
-                    pd = phi[i, s, j + 3]
-                    a0 += x_new[wq] * pa
-                    a1 += x_new[wq + 1] * pa
-                    a2 += x_new[wq + 2] * pa
-                    b0_ += x_new[wq + 3] * pb
-                    b1_ += x_new[wq + 4] * pb
-                    b2_ += x_new[wq + 5] * pb
-                    c0_ += x_new[wq + 6] * pc
-                    c1_ += x_new[wq + 7] * pc
-                    c2_ += x_new[wq + 8] * pc
-                    d0_ += x_new[wq + 9] * pd
-                    d1_ += x_new[wq + 10] * pd
-                    d2_ += x_new[wq + 11] * pd
-                    j += 4
-                while j < n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    a0 += x_new[wq] * pa
-                    a1 += x_new[wq + 1] * pa
-                    a2 += x_new[wq + 2] * pa
-                    j += 1
-                f0 = (a0 + b0_) + (c0_ + d0_)
-                f1 = (a1 + b1_) + (c1_ + d1_)
-                f2 = (a2 + b2_) + (c2_ + d2_)
-            else:
-                a0 = 0.0
-                a1 = 0.0
-                a2 = 0.0
-                b0_ = 0.0
-                b1_ = 0.0
-                b2_ = 0.0
-                c0_ = 0.0
-                c1_ = 0.0
-                c2_ = 0.0
-                d0_ = 0.0
-                d1_ = 0.0
-                d2_ = 0.0
-                j = 0
-                while j + 4 <= n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    pb = phi[i, s, j + 1]
-                    pc = phi[i, s, j + 2]
-                    pd = phi[i, s, j + 3]
-                    a0 += x[wq] * pa
-                    a1 += x[wq + 1] * pa
-                    a2 += x[wq + 2] * pa
-                    b0_ += x[wq + 3] * pb
-                    b1_ += x[wq + 4] * pb
-                    b2_ += x[wq + 5] * pb
-                    c0_ += x[wq + 6] * pc
-                    c1_ += x[wq + 7] * pc
-                    c2_ += x[wq + 8] * pc
-                    d0_ += x[wq + 9] * pd
-                    d1_ += x[wq + 10] * pd
-                    d2_ += x[wq + 11] * pd
-                    j += 4
-                while j < n_p:
-                    wq = w0 + 3 * j
-                    pa = phi[i, s, j]
-                    a0 += x[wq] * pa
-                    a1 += x[wq + 1] * pa
-                    a2 += x[wq + 2] * pa
-                    j += 1
-                f0 = (a0 + b0_) + (c0_ + d0_)
-                f1 = (a1 + b1_) + (c1_ + d1_)
-                f2 = (a2 + b2_) + (c2_ + d2_)
+            # W_s^T phi_s (module docstring): four interleaved partial sums per column (the
+            # order of the sum differs from linalg.tmatvec by round-off only; it breaks the
+            # chain of adds). Through the agent's views wr and ph (indices from 0: no
+            # negative-index fix-up per access, so the loop vectorises; docs/engine.md).
+            wr = wn if use_new else wx
+            ph = phi_i[s]
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            b0_ = 0.0
+            b1_ = 0.0
+            b2_ = 0.0
+            c0_ = 0.0
+            c1_ = 0.0
+            c2_ = 0.0
+            d0_ = 0.0
+            d1_ = 0.0
+            d2_ = 0.0
+            j = 0
+            while j + 4 <= n_p:
+                wq = 3 * j
+                pa = ph[j]
+                pb = ph[j + 1]
+                pc = ph[j + 2]
+                pd = ph[j + 3]
+                a0 += wr[wq] * pa
+                a1 += wr[wq + 1] * pa
+                a2 += wr[wq + 2] * pa
+                b0_ += wr[wq + 3] * pb
+                b1_ += wr[wq + 4] * pb
+                b2_ += wr[wq + 5] * pb
+                c0_ += wr[wq + 6] * pc
+                c1_ += wr[wq + 7] * pc
+                c2_ += wr[wq + 8] * pc
+                d0_ += wr[wq + 9] * pd
+                d1_ += wr[wq + 10] * pd
+                d2_ += wr[wq + 11] * pd
+                j += 4
+            while j < n_p:
+                wq = 3 * j
+                pa = ph[j]
+                a0 += wr[wq] * pa
+                a1 += wr[wq + 1] * pa
+                a2 += wr[wq + 2] * pa
+                j += 1
+            f0 = (a0 + b0_) + (c0_ + d0_)
+            f1 = (a1 + b1_) + (c1_ + d1_)
+            f2 = (a2 + b2_) + (c2_ + d2_)
             if s > 0:
                 a_s = wc[s]
                 f0 *= a_s
@@ -924,7 +977,7 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
                         dw = 0.0
                         for a in range(ar.shape[0]):
                             dw += fr[i, rr, a] * fr[i, s, a]
-                        dot = du * dv * dw / (2.0 * np.pi * width)
+                        dot = du * dv * dw * inv_2pij
                     else:
                         dot = 0.0
                         for j in range(n_p):
@@ -937,23 +990,27 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             ee0 = u - nc0
             ee1 = v - nc1
             ee2 = r - nc2
-            hz0 = h0 * z0
-            hz1 = h1 * z1
-            hz2 = h2 * z2
-            mu0 = mass[0] * (-f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr))
-            mu1 = mass[1] * (-f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr))
-            mu2 = mass[2] * (-f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr))
+            hz0 = z0 / hi0
+            hz1 = z1 / hi1
+            hz2 = z2 / hi2
+            # mu = M a (eq. 50); the dynamics below use a = M^-1 mu directly.
+            acc0 = -f0 + nf0 - (cp * hz0 + sp * hz1) - k2 * ee0 - kc2 * sig(ee0, kr)
+            acc1 = -f1 + nf1 - (-sp * hz0 + cp * hz1) - k2 * ee1 - kc2 * sig(ee1, kr)
+            acc2 = -f2 + nf2 - hz2 - k2 * ee2 - kc2 * sig(ee2, kr)
+            mu0 = mass[0] * acc0
+            mu1 = mass[1] * acc1
+            mu2 = mass[2] * acc2
             # Vehicle (eq. 41): f(nu) = M^-1 (-C(nu) nu - D(nu) nu).
-            ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) / mass[0]
-            ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) / mass[1]
+            ft0 = (-((-mass[1] * v) * r) - (dl[0] + dq[0] * abs(u)) * u) * im0
+            ft1 = (-((mass[0] * u) * r) - (dl[1] + dq[1] * abs(v)) * v) * im1
             ft2 = ((-((mass[1] * v) * u + (-mass[0] * u) * v) - (dl[2] + dq[2] * abs(r)) * r)
-                   / mass[2])
+                   * im2)
             kk[i, s, 0] = cp * u + (-sp) * v
             kk[i, s, 1] = sp * u + cp * v
             kk[i, s, 2] = r
-            kk[i, s, 3] = ft0 + mu0 / mass[0]
-            kk[i, s, 4] = ft1 + mu1 / mass[1]
-            kk[i, s, 5] = ft2 + mu2 / mass[2]
+            kk[i, s, 3] = ft0 + acc0
+            kk[i, s, 4] = ft1 + acc1
+            kk[i, s, 5] = ft2 + acc2
             kk[i, s, 6] = nf0
             kk[i, s, 7] = nf1
             kk[i, s, 8] = nf2
@@ -966,9 +1023,9 @@ def agents_pass(x, x_new, h, t_new, wc, fp, ws, times, frac, m_half, md_half, m_
             ch2 = r - ys[14]
             kc3l = c[KC3L]
             k3 = c[K3]
-            kk[i, s, 12] = f0 + mu0 / mass[0] + k3 * ch0 + kc3l * sig(ch0, kr)
-            kk[i, s, 13] = f1 + mu1 / mass[1] + k3 * ch1 + kc3l * sig(ch1, kr)
-            kk[i, s, 14] = f2 + mu2 / mass[2] + k3 * ch2 + kc3l * sig(ch2, kr)
+            kk[i, s, 12] = f0 + acc0 + k3 * ch0 + kc3l * sig(ch0, kr)
+            kk[i, s, 13] = f1 + acc1 + k3 * ch1 + kc3l * sig(ch1, kr)
+            kk[i, s, 14] = f2 + acc2 + k3 * ch2 + kc3l * sig(ch2, kr)
             cl = c[COMP] * lx
             g[i, s, 0] = ee0 + cl * ch0
             g[i, s, 1] = ee1 + cl * ch1

@@ -588,16 +588,13 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
         "scenario_data": ("scenario", np.array([json.dumps(s.given) for s in scs], dtype=object),
                           {"description": "the scenario as given (JSON; defaults not filled)"}),
     })
+    from .results import scenario_attrs
+
     s0 = scs[0]
     attrs = {
         "title": "flotilla batch of formation-control runs",
         "flotilla_version": version,
-        "scenario_name": s0.name,
-        "scenario_source": s0.source,
-        "scenario": s0.text or json.dumps(s0.given),
-        "obstacles": json.dumps([list(o) for o in s0.obstacles]),
-        "safety_radius": s0["planner"]["safety_radius"],
-        "offsets": json.dumps(s0["formation"]["offsets"]),
+        **scenario_attrs(s0),
         "note": "attributes describe scenario 0; scenario_data holds each scenario",
         "Conventions": "CF-1.8",
     }

@@ -147,16 +147,24 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
         "method": scenario.method,
         "status": metrics["status"],
         "failure": json.dumps(failure) if failure else "",
+        **scenario_attrs(scenario),
+        "faults": json.dumps(metrics.get("faults", [])),
+        "Conventions": "CF-1.8",
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def scenario_attrs(scenario: Scenario) -> dict:
+    """The global attributes of a ``result.nc`` that describe its scenario (also used by
+    :mod:`flotilla.batch`)."""
+    return {
         "scenario_name": scenario.name,
         "scenario_source": scenario.source,
         "scenario": scenario.text or json.dumps(scenario.given),
         "obstacles": json.dumps([list(o) for o in scenario.obstacles]),
         "safety_radius": scenario["planner"]["safety_radius"],
         "offsets": json.dumps(scenario["formation"]["offsets"]),
-        "faults": json.dumps(metrics.get("faults", [])),
-        "Conventions": "CF-1.8",
     }
-    return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
 def load(path: str | Path) -> xr.Dataset:

@@ -231,6 +231,8 @@ def test_weight_coefficients_are_rk4_of_the_linear_law():
     b = wc[4:20].reshape(4, 4)
     for s in range(4):
         got = wc[s] * w0 + sum(b[s, r] * a[r] for r in range(s))
+        # Same sums regrouped (coefficients multiplied out first): a few roundings of O(1)
+        # values, ~1e-16 each; 1e-14 leaves a factor of ~50.
         np.testing.assert_allclose(got, stages[s], rtol=1e-14, atol=1e-14)
     got = wc[20] * w0 + sum(wc[21 + r] * a[r] for r in range(4))
     np.testing.assert_allclose(got, end, rtol=1e-14, atol=1e-14)
@@ -332,6 +334,8 @@ def test_cell_list_equals_all_pairs(n):
     examined = fast.repulsion_cells(q, 2.0, r, got, cl)
     if n == 300:
         assert examined < n * (n - 1) // 2 / 5
+    # The same pair terms summed in another order (cells vs index order): a few dozen
+    # neighbours per agent, roundings of ~1e-16 each; 1e-13 leaves a factor of ~10.
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
     assert np.any(want[3] != 0.0)
     # Minimum distance: d = 0 of the coincident pair, then without it.

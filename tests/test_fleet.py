@@ -35,6 +35,7 @@ def test_lattice_geometry(n, spacing):
     # every coordinate is an odd multiple of spacing/2, so |l_i| >= spacing/sqrt(2) > R_s
     assert np.hypot(*l.T).min() >= spacing / math.sqrt(2) * (1 - 1e-12)
     assert np.hypot(*l.T).min() > R_S
+    # (coordinates of a few km divided by spacing/2: exact up to ~1e-13; 1e-9 is a loose bound)
     np.testing.assert_allclose(np.mod(l / (spacing / 2), 2), 1.0, atol=1e-9)
     assert np.all(np.diff(l[:, 0]) <= 0)  # front rank first
 

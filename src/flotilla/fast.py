@@ -178,13 +178,15 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True,
 
 @jit
 def atanh(x):
-    """atanh(x) = 0.5 log1p(2x/(1-x)): exact form, accurate near 0; inf at 1, NaN beyond."""
+    """atanh(x) = 0.5 log1p(2x/(1-x)) for the transformed error z1 = atanh(e1/m) (eq. 48):
+    exact form, accurate near 0; inf at 1, NaN beyond."""
     return 0.5 * np.log1p(2.0 * x / (1.0 - x))
 
 
 @jit
 def sig(x, a):
-    """sig(x)^a = sign(x) |x|^a = sign(x) exp(a log|x|); 0 at x = 0."""
+    """sig(x)^a = sign(x) |x|^a = sign(x) exp(a log|x|) of the finite-time terms (eqs. 49, 50,
+    53); 0 at x = 0."""
     if x > 0.0:
         return np.exp(a * np.log(x))
     if x < 0.0:
@@ -194,7 +196,8 @@ def sig(x, a):
 
 @jit
 def wrap_angle(x):
-    """Wrap into (-pi, pi], as control.funnel.wrap_angle."""
+    """Wrap into (-pi, pi], as control.funnel.wrap_angle (the heading error of eq. 18,
+    READING.md section 3)."""
     return np.pi - np.mod(np.pi - x, 2.0 * np.pi)
 
 
@@ -589,7 +592,8 @@ def funnel(t, kb, kl, kz):
 
 @jit
 def _saddle(qx, qy, qsx, qsy, psx, psy, ax, ay, nx, ny, cx, cy, radius, cos_on):
-    """(w, t_x, t_y) of the saddle remedy (formation.potential.saddle_tangent)."""
+    """(w, t_x, t_y) of the saddle remedy (formation.potential.saddle_tangent): a departure
+    from the printed eqs. 45-47, ../shared/paper/READING.md section 2."""
     a_norm = np.sqrt(ax ** 2 + ay ** 2)
     if a_norm == 0.0:
         return 0.0, 0.0, 0.0
@@ -1342,7 +1346,7 @@ def initial_record_fast(x, p, w, mon, fp):
 
 @jit
 def virtual_control_fast(t, x, fp):
-    """nu_c (N, 3) of every agent at (t, x) (for the initial differentiator state)."""
+    """nu_c (N, 3) of eq. 49 for every agent at (t, x) (for the initial differentiator state)."""
     ws = new_work(fp, 0.01)
     evaluate(t, x, fp, ws)
     return ws.out[:, 3:6].copy()

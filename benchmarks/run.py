@@ -114,8 +114,8 @@ def worker_twin(scenario_of, args) -> dict:
     """Per-step cost of the NumPy twin on the case's scenario, scaled to the case."""
     sys.path.insert(0, str(ROOT / "tests"))
     import twin  # noqa: E402
-    from flotilla.simulate import initial_state
-    from flotilla.state import unpack
+    from flotilla.engine.layout import unpack
+    from flotilla.engine.loop import initial_state
 
     sc = scenario_of(args)
     p, _ = sc.params()
@@ -123,6 +123,7 @@ def worker_twin(scenario_of, args) -> dict:
     x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
     s = unpack(x0, p.offsets.shape[0], p.rbf_centres.shape[0])
     state = {k: getattr(s, k).copy() for k in twin.STATE_KEYS}
+    state["weights"] = state["weights"].transpose(0, 2, 1).copy()  # engine W^T -> twin W
     dt = sc["simulation"]["dt"]
     n_case = int(round(sc["simulation"]["duration"] / dt))
     budget = float(args["budget"])

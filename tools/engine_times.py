@@ -1,9 +1,9 @@
-"""Steady-state time of one paper run (bundled scenario, CNL-FC, 10 agents) with the fast and
-the clear engine and the NumPy twin (tests/twin.py), measured in one process.
+"""Steady-state time of one paper run (bundled scenario, CNL-FC, 10 agents) with the engine
+and the NumPy twin (tests/twin.py), measured in one process.
 
     PYTHONPATH=src python tools/engine_times.py [--duration 500] [--twin-steps 100]
 
-Compilation is excluded (each engine runs a short warm-up first). The twin is timed over
+Compilation is excluded (the engine runs a short warm-up first). The twin is timed over
 ``--twin-steps`` RK4 steps and scaled to the duration (its cost per step is constant).
 Prints wall and CPU (process) seconds; the CPU time excludes waiting for a shared core.
 """
@@ -14,8 +14,8 @@ import sys
 import time
 
 import flotilla
-from flotilla.simulate import initial_state, integrate
-from flotilla.state import unpack
+from flotilla.engine.layout import unpack
+from flotilla.engine.loop import initial_state, integrate
 
 
 def timed(f):
@@ -28,25 +28,27 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=500.0)
     ap.add_argument("--twin-steps", type=int, default=100)
-    ap.add_argument("--engines", default="fast,clear")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs (the best is kept)")
     args = ap.parse_args()
     sc = flotilla.load_scenario("paper")
     p, w = sc.params()
     dt = sc["simulation"]["dt"]
     save = sc["simulation"]["save_interval"]
     rows = []
-    for engine in args.engines.split(","):
-        x0 = initial_state(p, **sc.initial(), engine=engine)
-        integrate(p, w, x0, dt, 2 * dt, save, engine=engine)  # compile or load the cache
-        raw, wall, cpu = timed(lambda: integrate(p, w, x0, dt, args.duration, save,
-                                                 engine=engine))
-        rows.append((f"flotilla {engine}", wall, cpu, raw.failure))
+    x0 = initial_state(p, **sc.initial())
+    integrate(p, w, x0, dt, 2 * dt, save)  # compile or load the cache
+    best = None
+    for _ in range(args.repeat):
+        raw, wall, cpu = timed(lambda: integrate(p, w, x0, dt, args.duration, save))
+        if best is None or wall < best[1]:
+            best = ("flotilla (best of %d)" % args.repeat, wall, cpu, raw.failure)
+    rows.append(best)
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
     import twin
 
-    x0 = initial_state(p, **sc.initial(), engine="fast")
     n, n_p = p.offsets.shape[0], p.rbf_centres.shape[0]
     s = {k: v.copy() for k, v in unpack(x0, n, n_p)._asdict().items()}
+    s["weights"] = s["weights"].transpose(0, 2, 1).copy()  # engine W^T -> twin W
 
     def run_twin():
         st = s

@@ -1,4 +1,4 @@
-"""Quick large-fleet check of the fast engine: time per RK4 step for N agents on a square
+"""Quick large-fleet check of the engine: time per RK4 step for N agents on a square
 lattice (spacing 6 m, a little over R_s = 5 m, so the repulsion acts while VSPs settle), the
 paper's vehicle, controller and obstacles moved out of the way. Not the official fleet
 generator (that is benchmarks/): offsets are made here.
@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 import flotilla
-from flotilla.simulate import initial_state, integrate
+from flotilla.engine.loop import initial_state, integrate
 
 
 def lattice(n, spacing):
@@ -23,7 +23,7 @@ def lattice(n, spacing):
     return off
 
 
-def run(n, steps, engine="fast"):
+def run(n, steps):
     sc = flotilla.load_scenario("paper")
     p, w = sc.params()
     off = lattice(n, 6.0)
@@ -32,11 +32,11 @@ def run(n, steps, engine="fast"):
     q0 = p.ref_position + off
     pose = np.column_stack([q0 + rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.2, 0.2, n)])
     vel = np.zeros((n, 3))
-    x0 = initial_state(p, pose, vel, pose[:, :2].copy(), np.tile(p.ref_velocity, (n, 1)), engine)
+    x0 = initial_state(p, pose, vel, pose[:, :2].copy(), np.tile(p.ref_velocity, (n, 1)))
     dt = 0.01
-    integrate(p, w, x0, dt, 2 * dt, 1.0, engine=engine)  # compile / warm
+    integrate(p, w, x0, dt, 2 * dt, 1.0)  # compile / warm
     t0 = time.perf_counter()
-    raw = integrate(p, w, x0, dt, steps * dt, 1.0, engine=engine, chunk_steps=steps)
+    raw = integrate(p, w, x0, dt, steps * dt, 1.0, chunk_steps=steps)
     wall = time.perf_counter() - t0
     return wall / raw.steps, raw
 

@@ -1,153 +1,121 @@
-"""Where one step of the paper run spends its time (clear engine; fast engine if importable).
+"""Where a step of the engine spends its time: each part of the step called many times in a
+compiled loop, on the bundled paper scenario (or a lattice fleet), best of a few repetitions.
 
-Times compiled harness loops around the pieces of one RK4 step of the bundled 10-AUV scenario
-at a state taken 5 s into the run. Usage::
+    PYTHONPATH=src python tools/profile_engine.py [--agents N] [--calls 20000]
 
-    PYTHONPATH=src python tools/profile_engine.py [--fast]
-
-Prints CPU microseconds per call (process time, so that other processes on a shared machine
-do not count); see docs/engine.md for the measured table.
+The parts overlap (a vehicle stage contains the features, the network output and the
+controller); "advance" is one whole RK4 step without the monitors. Timings are wall-clock and
+drift with whatever else the machine is doing: compare numbers from one run only.
 """
 
-import sys
+from __future__ import annotations
+
+import argparse
 import time
 
-import numpy as np
-from numba import njit
-
 import flotilla
-from flotilla.closed_loop import closed_loop, rhs
-from flotilla.learning.composite import weight_law
-from flotilla.learning.rbf import features
-from flotilla.linalg import tmatvec
-from flotilla.simulate import (integrate, new_monitor, observe, rk4_step_from_k1, run_chunk,
-                               initial_state)
-from flotilla.state import unpack
+from flotilla.control.backstepping import control_law, virtual_control
+from flotilla.control.differentiator import levant
+from flotilla.control.funnel import transformed_error
+from flotilla.engine.layout import prepare, unpack
+from flotilla.engine.loop import initial_state
+from flotilla.engine.monitors import check
+from flotilla.engine.step import advance, evaluate, new_work, stage_features, vehicle_stage, vsp_stage
+from flotilla.learning.composite import network_output, spem, weight_update
+from flotilla.engine.layout import new_monitor
+from flotilla.vmath import jit
 
 
-@njit
-def h_rhs(t, x, p, reps):
-    acc = 0.0
-    for _ in range(reps):
-        acc += rhs(t, x, p)[0]
-    return acc
+@jit
+def _advance(n, x, x1, ep, ws):
+    for _ in range(n):
+        advance(0.0, x, x1, 0.01, 0.01, ws.wc, ep, ws)
 
 
-@njit
-def h_step(t, x, k1, dt, p, reps):
-    acc = 0.0
-    for _ in range(reps):
-        acc += rk4_step_from_k1(t, x, k1, dt, p)[0]
-    return acc
+@jit
+def _vsp(n, ep, ws):
+    for _ in range(n):
+        vsp_stage(1, 0.005, ep, ws)
 
 
-@njit
-def h_observe(t, x, dt, p, w, mon, reps):
-    acc = 0.0
-    for _ in range(reps):
-        acc += observe(t, x, dt, p, w, mon)[5][0]
-    return acc
+@jit
+def _vehicle(n, x, ep, ws):
+    s = unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0])
+    for _ in range(n):
+        vehicle_stage(1, 0.005, 10.0, -0.7, ws.y, s.weights, ws.wc, ep, ws)
 
 
-@njit
-def h_features(x, p, reps):
-    s = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0])
-    acc = 0.0
-    for _ in range(reps):
-        for i in range(s.velocity.shape[0]):
-            phi = features(s.velocity[i], p.rbf_centres, p.rbf_width)
-            acc += tmatvec(s.weights[i], phi)[0]
-    return acc
+@jit
+def _features(n, ep, ws):
+    for _ in range(n):
+        stage_features(1, ws.y[3:6], ep, ws)
 
 
-@njit
-def h_weight_law(x, p, reps):
-    s = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0])
-    e = np.ones(3)
-    acc = 0.0
-    for _ in range(reps):
-        for i in range(s.velocity.shape[0]):
-            phi = features(s.velocity[i], p.rbf_centres, p.rbf_width)
-            acc += weight_law(s.weights[i], phi, e, e, p.lam, p.k4, p.lx, p.composite)[0, 0]
-    return acc
+@jit
+def _network(n, x, ep, ws):
+    s = unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0])
+    for _ in range(n):
+        network_output(n - n + 1, s.weights, ws.phi, ws.wc, ep.lam, ws.dots, ws.g, ws.f_hat)
 
 
-@njit
-def h_exp(x, reps):
-    acc = 0.0
-    for r in range(reps):
-        for j in range(147):
-            acc += np.exp(-x * j * 1e-3 - r * 1e-9)
-    return acc
+@jit
+def _weights(n, x, x1, ep, ws):
+    s = unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0])
+    s1 = unpack(x1, ep.slot_offset.shape[1], ep.centres.shape[0])
+    for _ in range(n):
+        weight_update(s.weights, s1.weights, ws.phi, ws.g, ws.wc, ep.lam)
 
 
-@njit
-def h_explog(x, reps):
-    acc = 0.0
-    for r in range(reps):
-        for j in range(147):
-            acc += np.exp(0.6 * np.log(x + j * 1e-3 + r * 1e-9))
-    return acc
+@jit
+def _controller(n, ep, ws):
+    for _ in range(n):
+        transformed_error(ws.e, 10.0, ws.z, ws.h_inv)
+        virtual_control(ws.cos, ws.sin, ws.dv[1, 0:3], ws.e, ws.z, ws.h_inv, 10.0, -0.7, ep.k1,
+                        ep.kc1, ep.kr, ws.nu_c)
+        levant(ws.y[6:9], ws.y[9:12], ws.nu_c, ep.lev_ka, ep.lev_kb, ws.kk[1, 6:9],
+               ws.kk[1, 9:12])
+        control_law(ws.y[3:6], ws.nu_c, ws.f_hat, ws.kk[1, 6:9], ws.cos, ws.sin, ws.z, ws.h_inv,
+                    ep.k2, ep.kc2, ep.kr, ws.e2, ws.acc)
+        spem(ws.f_hat, ws.acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, ws.kk[1, 12:15])
 
 
-@njit
-def h_tanh(x, reps):
-    acc = 0.0
-    for r in range(reps):
-        for j in range(147):
-            acc += np.tanh(x + j * 1e-3 + r * 1e-9)
-    return acc
-
-
-@njit
-def h_pow(x, reps):
-    acc = 0.0
-    for r in range(reps):
-        for j in range(147):
-            acc += (x + j * 1e-3 + r * 1e-9) ** 0.6
-    return acc
-
-
-def per_call(f, *args, reps):
-    f(*args, 1)
-    t0 = time.process_time()
-    f(*args, reps)
-    return (time.process_time() - t0) / reps * 1e6
+@jit
+def _check(n, x, ep, w, mon, ws):
+    for _ in range(n):
+        check(0.01, x, 0.01, ep, w, mon, ws)
 
 
 def main():
-    sc = flotilla.load_scenario("paper").with_value("simulation.duration", 5.0)
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--agents", type=int, default=0, help="lattice fleet size (0: paper)")
+    ap.add_argument("--calls", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    sc = flotilla.fleet_scenario(args.agents) if args.agents else flotilla.load_scenario("paper")
     p, w = sc.params()
-    x0 = initial_state(p, **sc.initial(), engine="clear")
-    raw = integrate(p, w, x0, 0.01, 5.0, 1.0, engine="clear")
-    x = raw.final_state
-    mon = new_monitor(10, 3)
-    dt = 0.01
-    k1 = rhs(5.0, x, p)
-    rows = []
-    t0 = time.process_time()
-    run_chunk(x, 500, 1000, dt, 10, p, w, mon)
-    rows.append(("run_chunk, one step (clear)", (time.process_time() - t0) / 1000 * 1e6))
-    rows.append(("rk4 step given k1 (3 rhs)", per_call(h_step, 5.0, x, k1, dt, p, reps=2000)))
-    rows.append(("rhs = closed_loop (10 agents)", per_call(h_rhs, 5.0, x, p, reps=5000)))
-    rows.append(("observe (closed_loop + checks)", per_call(h_observe, 5.0, x, dt, p, w, mon,
-                                                           reps=5000)))
-    rows.append(("features + W^T phi, 10 agents", per_call(h_features, x, p, reps=5000)))
-    rows.append(("features + weight_law, 10 agents", per_call(h_weight_law, x, p, reps=5000)))
-    rows.append(("147 exp", per_call(h_exp, 0.5, reps=20000)))
-    rows.append(("147 exp + 147 log (eq. log|x|)", per_call(h_explog, 0.5, reps=20000)))
-    rows.append(("147 tanh", per_call(h_tanh, 0.5, reps=20000)))
-    rows.append(("147 pow(x, 0.6)", per_call(h_pow, 0.5, reps=20000)))
-    if "--fast" in sys.argv:
-        from flotilla import fast
-        fp = fast.prepare(p)
-        mon = new_monitor(10, 3)
-        fast.run_chunk_fast(x, 500, 10, dt, 10, p, w, mon, fp)
-        t0 = time.process_time()
-        fast.run_chunk_fast(x, 500, 5000, dt, 10, p, w, mon, fp)
-        rows.append(("run_chunk_fast, one step", (time.process_time() - t0) / 5000 * 1e6))
-    for name, us in rows:
-        print(f"{name:40s} {us:10.2f} us")
+    x0 = initial_state(p, **sc.initial())
+    ep = prepare(p)
+    ws = new_work(ep, 0.01)
+    evaluate(0.0, x0, ep, ws)
+    x1 = x0.copy()
+    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
+    parts = [("advance (one RK4 step)", _advance, (x0, x1, ep, ws)),
+             ("check (monitors)", _check, (x0, ep, w, mon, ws)),
+             ("vsp stage", _vsp, (ep, ws)), ("vehicle stage", _vehicle, (x0, ep, ws)),
+             ("  features (eq. 7)", _features, (ep, ws)),
+             ("  network output (eq. 54)", _network, (x0, ep, ws)),
+             ("  controller (eqs. 48-53)", _controller, (ep, ws)),
+             ("weight update (eq. 54)", _weights, (x0, x1, ep, ws))]
+    print(f"{p.offsets.shape[0]} agents, {p.rbf_centres.shape[0]} RBF nodes; us per call, "
+          f"best of {args.repeat} x {args.calls} calls")
+    for name, f, a in parts:
+        f(1, *a)
+        best = float("inf")
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            f(args.calls, *a)
+            best = min(best, (time.perf_counter() - t0) / args.calls)
+        print(f"  {name:28s} {best * 1e6:9.3f}")
 
 
 if __name__ == "__main__":

@@ -21,10 +21,28 @@ except PackageNotFoundError:  # running from a source tree without installing
 
 from .errors import ArgumentError, FailureEvent, FlotillaError, ScenarioError, SimulationFailure
 from .params import METHODS, Params, Watch, method_params
-from .results import Result, load, simulate
 from .scenario import Scenario, load_scenario, parse_scenario
-from .batch import BatchResult, simulate_batch
-from .fleet import fleet_scenario, lattice_offsets
+
+#: Names imported on first use (PEP 562), so that ``import flotilla`` does not pay for xarray,
+#: pandas and the engine's modules until a run or a result needs them.
+_LAZY = {"Result": "results", "load": "results", "simulate": "results",
+         "BatchResult": "batch", "simulate_batch": "batch",
+         "fleet_scenario": "fleet", "lattice_offsets": "fleet"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'flotilla' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))
+
 
 __all__ = ["__version__", "ArgumentError", "BatchResult", "simulate_batch", "fleet_scenario",
            "lattice_offsets", "FailureEvent", "FlotillaError", "ScenarioError", "SimulationFailure",

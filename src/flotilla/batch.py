@@ -2,12 +2,12 @@
 
 :func:`simulate_batch` runs B scenarios that share their shape (number of agents, obstacles
 and RBF nodes, dt, duration, save interval) and may differ in every value (initial poses,
-gains, obstacles, method). Each scenario's :class:`~flotilla.params.Params`,
-:class:`~flotilla.params.Watch` and :class:`~flotilla.simulate.Monitor` fields are stacked on
-a leading *scenario* axis; the compiled :func:`run_batch_chunk` advances every scenario that is
-still running by one chunk of steps, one scenario per thread (``numba.prange``), through the
-same chunk function a single run uses (:func:`~flotilla.fast.run_chunk_fast` by default,
-:func:`~flotilla.simulate.run_chunk` with ``engine="clear"``). So a scenario of a batch follows
+gains, obstacles, method). Each scenario's :class:`~flotilla.params.Watch` and
+:class:`~flotilla.engine.layout.Monitor` fields are stacked on a leading *scenario* axis and
+its :class:`~flotilla.engine.layout.EngineParams` kept in a typed list; the compiled
+:func:`run_batch_chunk` advances every scenario that is still running by one chunk of steps,
+one scenario per thread (``numba.prange``), through the same chunk function a single run uses
+(:func:`flotilla.engine.loop.run_chunk`). So a scenario of a batch follows
 exactly the arithmetic of the same scenario run alone (the tests check bit-identity), each
 scenario carries its own failure status, and one that fails only stops itself.
 
@@ -37,10 +37,8 @@ from numba import njit, prange
 from .errors import ArgumentError, FailureEvent, ScenarioError
 from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
-from .fast import initial_record_fast, prepare, run_chunk_fast
-from .simulate import (OK, Monitor, RawRun, Record, _engine, failure_event, initial_record,
-                       initial_state, new_monitor, run_chunk)
-from .state import unpack
+from .engine.layout import OK, Monitor, Record, new_monitor, prepare, unpack
+from .engine.loop import RawRun, failure_event, initial_record, initial_state, run_chunk
 
 #: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
 #: failure fields); list-valued metrics stay in ``metrics.json``.
@@ -81,18 +79,6 @@ def stack_params(params: Sequence[Params], sources: Sequence[str] | None = None)
 def stack_watch(watches: Sequence[Watch], sources: Sequence[str] | None = None) -> Watch:
     """Watch of B scenarios stacked on a leading scenario axis."""
     return _stack(watches, Watch, _SHAPE_KEYS, sources or ["<scenario>"] * len(watches))
-
-
-@njit(cache=True)
-def params_at(P, b):
-    """Scenario b of stacked Params (views, no copy)."""
-    return Params(P.mass[b], P.damp_lin[b], P.damp_quad[b], P.c1[b], P.c2[b], P.k_rep[b],
-                  P.r_safe[b], P.offsets[b], P.ref_position[b], P.ref_velocity[b],
-                  P.ref_heading[b], P.obstacles[b], P.saddle_remedy[b], P.saddle_gain[b],
-                  P.saddle_angle[b], P.funnel_kb[b], P.funnel_kl[b], P.funnel_kz[b], P.k1[b],
-                  P.kc1[b], P.kr[b], P.k2[b], P.kc2[b], P.lev_ka[b], P.lev_kb[b], P.k3[b],
-                  P.lx[b], P.kc3[b], P.lam[b], P.k4[b], P.composite[b], P.rbf_centres[b],
-                  P.rbf_width[b])
 
 
 @njit(cache=True)
@@ -144,7 +130,7 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
     cap = rec.time.shape[1]
     X[b, :] = x
     steps[b] = k0 + done
-    active[b, k0:k0 + done] = act
+    active[b, k0 + 1:k0 + 1 + done] = act
     m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
     j0 = n_saved[b]
     for i in range(min(m, cap - j0)):
@@ -157,16 +143,17 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
 
 
 @njit(parallel=True, cache=True)
-def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, agent, axis,
-                    t_event, active, rec, n_saved):
+def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, W, M, code, agent, axis,
+                    t_event, active, rec, n_saved, EP):
     """Advance every running scenario b (code[b] == OK, steps[b] < n_total) by up to n_steps
     RK4 steps from its own step count, one scenario per thread.
 
     Mutates X (B, S) states, steps (B,), the stacked monitors M, the event arrays code, agent,
-    axis, t_event (B,), active (B, n_total) obstacle flags, and rec (a Record with arrays
-    (B, n_grid, ...)) with n_saved (B,) samples each. Only samples on the save grid (step
-    index a multiple of save_every) are kept; the extra last-good-state sample that
-    :func:`~flotilla.simulate.run_chunk` appends after a failure is not.
+    axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time k dt), and rec (a Record with arrays
+    (B, n_grid, ...)) with n_saved (B,) samples each. ``EP`` is a typed list of the
+    scenarios' :class:`~flotilla.engine.layout.EngineParams`. Only samples on the save grid
+    (step index a multiple of save_every) are kept; the extra last-good-state sample that
+    :func:`~flotilla.engine.loop.run_chunk` appends after a failure is not.
     """
     for b in prange(X.shape[0]):
         if code[b] != OK or steps[b] >= n_total:
@@ -174,25 +161,8 @@ def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, a
         k0 = steps[b]
         n = min(n_steps, n_total - k0)
         x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every,
-                                                    params_at(P, b), watch_at(W, b),
+                                                    EP[np.int64(b)], watch_at(W, b),
                                                     monitor_at(M, b))
-        absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
-               t_event, active, rec, n_saved)
-
-
-@njit(parallel=True, cache=True)
-def run_batch_chunk_fast(X, steps, n_steps, n_total, dt, save_every, P, W, M, code, agent,
-                         axis, t_event, active, rec, n_saved, FP):
-    """:func:`run_batch_chunk` with the fast engine: ``FP`` is a typed list of the scenarios'
-    :class:`~flotilla.fast.FastParams` (:func:`flotilla.fast.prepare`)."""
-    for b in prange(X.shape[0]):
-        if code[b] != OK or steps[b] >= n_total:
-            continue
-        k0 = steps[b]
-        n = min(n_steps, n_total - k0)
-        x, done, c, a, ax, t_ev, act, r = run_chunk_fast(X[b].copy(), k0, n, dt, save_every,
-                                                         params_at(P, b), watch_at(W, b),
-                                                         monitor_at(M, b), FP[np.int64(b)])
         absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
                t_event, active, rec, n_saved)
 
@@ -384,8 +354,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                    threads: int | None = None,
                    progress: Callable[[float, float], None] | None = None,
                    chunk_steps: int = 2000,
-                   stop: Callable[[], bool] | None = None,
-                   engine: str = "fast") -> BatchResult:
+                   stop: Callable[[], bool] | None = None) -> BatchResult:
     """Run many scenarios of one shape in one compiled call, parallel over cores.
 
     Parameters
@@ -412,9 +381,6 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         scenarios still running.
     chunk_steps : int
         Steps per compiled call (between progress reports).
-    engine : str
-        "fast" (default) or "clear", as for :func:`flotilla.simulate`; each scenario follows
-        the arithmetic of the single run with the same engine.
     stop : callable, optional
         Polled at every chunk boundary (e.g. :class:`flotilla.interrupts.StopRequest`); True
         ends the batch there: the scenarios still running get ``status = "interrupted"`` and
@@ -438,7 +404,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     _common(scs, "simulation.save_interval")
     sources = [s.source for s in scs]
     pws = [s.params() for s in scs]
-    P = stack_params([pw[0] for pw in pws], sources)
+    stack_params([pw[0] for pw in pws], sources)  # refuses scenarios of different shapes
     W = stack_watch([pw[1] for pw in pws], sources)
     B = len(scs)
     n = scs[0].n_agents
@@ -449,14 +415,13 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         save_every = n_total + 1  # run_chunk then saves nothing
 
     inis = [s.initial() for s in scs]
-    _engine(engine, pws[0][0])  # validates the name
     X = np.ascontiguousarray(np.stack([
-        initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"],
-                      engine)
+        initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
         for (p, _), ini in zip(pws, inis)]))
-    fps = [prepare(p) for p, _ in pws] if engine == "fast" else None
+    eps = [prepare(p) for p, _ in pws]
+    k_obstacles = pws[0][0].obstacles.shape[0]
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
-                  zip(*[new_monitor(n, P.obstacles.shape[1]) for _ in range(B)])])
+                  zip(*[new_monitor(n, k_obstacles) for _ in range(B)])])
     rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
                    for r0 in [_empty_record(n)] for f in Record._fields])
     code = np.zeros(B, np.int64)
@@ -465,14 +430,11 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     t_event = np.zeros(B)
     steps = np.zeros(B, np.int64)
     n_saved = np.zeros(B, np.int64)
-    active = np.zeros((B, n_total), np.bool_)
+    active = np.zeros((B, n_total + 1), np.bool_)
     for b in range(B):
-        if fps is None:
-            c, a, ax, _, r0 = initial_record(X[b], _at(P, b), _at(W, b), _at(M, b))
-        else:
-            c, a, ax, _, r0 = initial_record_fast(X[b], _at(P, b), _at(W, b), _at(M, b),
-                                                  fps[b])
+        c, a, ax, act0, r0 = initial_record(X[b], eps[b], _at(W, b), _at(M, b))
         code[b], agent[b], axis[b] = c, a, ax
+        active[b, 0] = act0
         if record:
             for f in Record._fields:
                 getattr(rec, f)[b, 0] = getattr(r0, f)[0]
@@ -483,23 +445,17 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
     # fails early then frees its thread for the others.
     old_chunk = numba.set_parallel_chunksize(1)
-    FP = None
-    if fps is not None:
-        FP = numba.typed.List()
-        for fp in fps:
-            FP.append(fp)
+    EP = numba.typed.List()
+    for ep in eps:
+        EP.append(ep)
     interrupted = False
     try:
         while np.any((code == OK) & (steps < n_total)):
             if stop is not None and stop():
                 interrupted = True
                 break
-            if fps is None:
-                run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, P, W, M, code,
-                                agent, axis, t_event, active, rec, n_saved)
-            else:
-                run_batch_chunk_fast(X, steps, chunk_steps, n_total, dt, save_every, P, W, M,
-                                     code, agent, axis, t_event, active, rec, n_saved, FP)
+            run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, W, M, code, agent,
+                            axis, t_event, active, rec, n_saved, EP)
             if progress is not None:
                 running = (code == OK) & (steps < n_total)
                 progress((steps[running].min() if running.any() else n_total) * dt,
@@ -514,11 +470,11 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         p = pws[b][0]
         failure = (None if code[b] == OK else
                    failure_event(int(code[b]), int(agent[b]), int(axis[b]),
-                                 float(t_event[b]), p))
+                                 float(t_event[b])))
         k = int(steps[b])
         recb = Record(*[f[b, :n_saved[b]] for f in rec])
         integrals = unpack(X[b], n, p.rbf_centres.shape[0]).integrals.copy()
-        raw = RawRun(recb, _at(M, b), active[b, :k], failure, k, wall, X[b], integrals)
+        raw = RawRun(recb, _at(M, b), active[b, :k + 1], failure, k, wall, X[b], integrals)
         status = ("failed" if failure is not None else
                   "interrupted" if interrupted and k < n_total else "completed")
         m = compute(raw, s, p, dt, status)

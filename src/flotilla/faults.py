@@ -1,9 +1,9 @@
 """Fault injection: deliberate faults applied by the simulation driver at a step boundary.
 
 Faults test that a run which goes wrong is *recorded*, not crashed: each fault below produces
-a documented failure kind (:mod:`flotilla.simulate`) for the agent it hits, and everything
+a documented failure kind (:mod:`flotilla.engine.monitors`) for the agent it hits, and everything
 simulated up to it is kept and saved like any failed run. Pass them to
-``flotilla.simulate(scenario, faults=[...])`` (or ``simulate.integrate(..., faults=...)``).
+``flotilla.simulate(scenario, faults=[...])`` (or ``flotilla.engine.loop.integrate(..., faults=...)``).
 
 A fault acts at the step boundary k = round(time / dt), 0 < k < number of steps: the driver
 stops the compiled loop there, edits the state (or the parameters), and checks the edited
@@ -14,7 +14,7 @@ makes the state invalid is reported at exactly the fault time. Agents are number
 fault                what it does at t = k dt                               failure it gives
 ===================  =====================================================  ==================
 ``NonFinite``        sets one element of one agent's state to NaN or inf     ``diverged``, that
-                     (``field`` is a :class:`flotilla.state.State` field)    agent, at t
+                     (``field`` is a :class:`flotilla.engine.layout.State` field)    agent, at t
 ``ThrustSpike``      adds ``impulse`` J (N s, N s, N m s, body frame) to     ``left_funnel``,
                      the agent's momentum: nu += M^-1 J, the limit of a      that agent, soon
                      thrust spike shorter than dt (eq. 41 with an extra      after t, if J is
@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import ScenarioError
-from .state import State, unpack
+from .engine.layout import State, unpack
 
 
 class NonFinite(NamedTuple):

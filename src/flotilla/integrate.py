@@ -1,40 +1,41 @@
-"""Classic fixed-step RK4, written once for every right-hand side ``rhs(t, x, p) -> x_dot``
-on a flat float64 state vector.
+"""Classic fixed-step RK4, written once: the tableau and the two array operations the engine
+composes its step from (:mod:`flotilla.engine.step`).
 
-``rk4(rhs)`` returns the compiled step ``step(t, x, dt, p)``; ``rk4_from_k1(rhs)`` the same
-step taking the first stage ``k1 = rhs(t, x, p)`` as an argument, for a loop that has already
-evaluated the right-hand side at (t, x) (the simulation loop does, to check the state after
-each step). Both use the one tableau below. (Factories rather than functions taking ``rhs``
-as an argument: Numba cannot cache a function whose arguments are other compiled functions,
-so the simulation loop would recompile in every process. The loop that calls the returned
-step is cached and carries the step's code with it.)
+For y_dot = F(t, y) and a step h from (t, y)::
+
+    Y_1 = y,  Y_s = y + c_s h K_{s-1} (s = 2, 3, 4),  K_s = F(t + c_s h, Y_s),  c = (0, 1/2, 1/2, 1)
+    y'  = y + (h/6) (K_1 + 2 K_2 + 2 K_3 + K_4)
+
+The engine integrates blocks of the state (the VSPs, the vehicles) stage by stage with
+:func:`rk4_stage` and :func:`rk4_combine`; one block's stages may be computed before another's
+when its derivative does not depend on it (the planner does not see the vehicles), which is the
+same RK4 step of the joint system.
 """
 
 from __future__ import annotations
 
-from numba import njit
+from .vmath import jit
+
+#: Stage nodes c_s of the classic RK4 tableau.
+RK4_NODES = (0.0, 0.5, 0.5, 1.0)
 
 
-def rk4_from_k1(rhs):
-    """The classic 4th-order Runge-Kutta step ``step(t, x, k1, dt, p)`` of
-    x_dot = rhs(t, x, p), given k1 = rhs(t, x, p)."""
-
-    @njit
-    def step(t, x, k1, dt, p):
-        k2 = rhs(t + 0.5 * dt, x + (0.5 * dt) * k1, p)
-        k3 = rhs(t + 0.5 * dt, x + (0.5 * dt) * k2, p)
-        k4 = rhs(t + dt, x + dt * k3, p)
-        return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-    return step
+@jit
+def rk4_stage(y, k_prev, fh, out):
+    """Y_s = y + (c_s h) K_{s-1} into ``out``; arrays (R, N), ``fh`` = c_s h."""
+    for a in range(y.shape[0]):
+        for i in range(y.shape[1]):
+            out[a, i] = y[a, i] + fh * k_prev[a, i]
 
 
-def rk4(rhs):
-    """The classic 4th-order Runge-Kutta step ``step(t, x, dt, p)`` of x_dot = rhs(t, x, p)."""
-    from_k1 = rk4_from_k1(rhs)
+@jit
+def rk4_combine(y, k, h, out):
+    """y' = y + (h/6)(K_1 + 2 K_2 + 2 K_3 + K_4) into ``out`` (may be ``y``); ``k`` (4, R, N)."""
+    h6 = h / 6.0
+    for a in range(y.shape[0]):
+        for i in range(y.shape[1]):
+            out[a, i] = y[a, i] + h6 * (k[0, a, i] + 2.0 * k[1, a, i] + 2.0 * k[2, a, i]
+                                        + k[3, a, i])
 
-    @njit
-    def step(t, x, dt, p):
-        return from_k1(t, x, rhs(t, x, p), dt, p)
 
-    return step
+__all__ = ["RK4_NODES", "rk4_stage", "rk4_combine"]

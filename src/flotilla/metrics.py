@@ -24,14 +24,14 @@ def _finite_or_none(x):
 
 
 def windows(active: np.ndarray, dt: float) -> list[list[float]]:
-    """[[t0, t1], ...] of the runs of True in ``active`` (step k+1 at time (k+1) dt)."""
+    """[[t0, t1], ...] of the runs of True in ``active`` (index k: the state at time k dt)."""
     out = []
     if active.size == 0:
         return out
     a = np.concatenate([[False], active.astype(bool), [False]])
     edges = np.flatnonzero(np.diff(a.astype(np.int8)))
     for start, stop in zip(edges[::2], edges[1::2]):
-        out.append([round((start + 1) * dt, 10), round(stop * dt, 10)])
+        out.append([round(float(start * dt), 10), round(float((stop - 1) * dt), 10)])
     return out
 
 

@@ -15,6 +15,9 @@ from typing import NamedTuple
 import numpy as np
 
 METHODS = ("CNL-FC", "CNL", "NNL")
+#: ``saddle_remedy`` codes (formation.potential): the printed law, or the tangential remedy.
+REMEDY_NONE = 0
+REMEDY_TANGENTIAL = 1
 
 
 class Params(NamedTuple):

@@ -17,7 +17,7 @@ import xarray as xr
 from .errors import FailureEvent, SimulationFailure
 from .faults import describe
 from .scenario import Scenario, load_scenario
-from .simulate import initial_state, integrate
+from .engine.loop import initial_state, integrate
 
 #: Variables of result.nc: name -> (dims after time, units, description).
 VARIABLES = {
@@ -94,12 +94,11 @@ def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,
              progress: Callable[[float, float], None] | None = None,
-             chunk_steps: int = 2000, engine: str = "fast", *, faults=(),
+             chunk_steps: int = 2000, *, faults=(),
              stop: Callable[[], bool] | None = None) -> Result:
     """Run a scenario (a :class:`Scenario`, a TOML path or a bundled name).
 
-    ``method`` overrides ``simulation.method``. ``engine`` is "fast" (default) or "clear" (the
-    readable reference loop), see :func:`flotilla.simulate.integrate`. Failures during the run
+    ``method`` overrides ``simulation.method``. Failures during the run
     are results: the returned :class:`Result` has ``status == "failed"`` and keeps everything
     up to the event. ``faults`` are injected faults (:mod:`flotilla.faults`). ``stop()`` is
     asked at every chunk boundary; True ends the run there with ``status == "interrupted"``.
@@ -113,11 +112,10 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
         scenario = scenario.with_method(method)
     p, w = scenario.params()
     ini = scenario.initial()
-    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"],
-                       engine)
+    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
     sim = scenario["simulation"]
     raw = integrate(p, w, x0, sim["dt"], sim["duration"], sim["save_interval"], progress,
-                    chunk_steps, engine, faults=faults, stop=stop)
+                    chunk_steps, faults=faults, stop=stop)
     status = ("failed" if raw.failure is not None else "interrupted" if raw.interrupted
               else "completed")
     metrics = compute(raw, scenario, raw.params or p, sim["dt"], status)

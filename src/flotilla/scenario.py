@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
-from .formation.potential import REMEDY_NONE, REMEDY_TANGENTIAL
-from .learning.rbf import grid_centres
-from .params import METHODS, Params, Watch, method_params
-from .vehicles.auv3dof import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
+from .learning.grid import grid_centres
+from .params import METHODS, REMEDY_NONE, REMEDY_TANGENTIAL, Params, Watch, method_params
+from .vehicles import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
 
 #: Paper offsets l_1..l_10 (m), with the l6 erratum of READING.md section 2.
 PAPER_OFFSETS = [[30.0, 0.0], [10.0, -20.0], [10.0, 20.0], [-10.0, -40.0], [-10.0, 0.0],

@@ -1,6 +1,6 @@
 """Levant first-order differentiator (eq. 23/51) estimating nu_c_dot.
 
-Element-wise, per channel (``READING.md`` section 3: eqs. 23/51 print the vector norm
+Element-wise, per channel (docs/reading.md: eqs. 23/51 print the vector norm
 ``||nu_e - nu_c||^(1/2)``; the standard per-channel Levant form ``|.|^(1/2)`` is used, and eq. 51
 prints ``nu_d`` for ``nu_e``, eq. 23 is right)::
 
@@ -14,12 +14,24 @@ prints ``nu_d`` for ``nu_e``, eq. 23 is right)::
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ..vmath import flat, jit, tanh
 
 
-@njit(cache=True)
-def levant(nu_e, nu_g, nu_c, ka, kb):
-    """(nu_f, nu_e_dot, nu_g_dot) of eq. 51."""
-    d = nu_e - nu_c
-    nu_f = -ka * np.sqrt(np.abs(d)) * np.tanh(d) + nu_g
-    return nu_f, nu_f, -kb * np.tanh(nu_g - nu_f)
+@jit
+def levant(nu_e, nu_g, nu_c, ka, kb, nu_f, nu_g_dot):
+    """Eq. 51 for every agent: nu_f (= nu_e_dot) into ``nu_f`` and nu_g_dot into ``nu_g_dot``;
+    all arrays (3, N)."""
+    ne = flat(nu_e)
+    ng = flat(nu_g)
+    nc = flat(nu_c)
+    nf = flat(nu_f)
+    ngd = flat(nu_g_dot)
+    for k in range(ne.shape[0]):
+        d = ne[k] - nc[k]
+        f = -ka * np.sqrt(abs(d)) * tanh(d) + ng[k]
+        nf[k] = f
+        ngd[k] = -kb * tanh(ng[k] - f)
+
+
+__all__ = ["levant"]

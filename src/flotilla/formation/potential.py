@@ -13,8 +13,8 @@ onto the obstacle boundary, so X = d_ik = |q_i - O_k| - R_k and::
 
     s_ik = sum_{k: d_ik <= R_s} (k/2) n_ik / d_ik^2,   n_ik = (q_i - O_k)/|q_i - O_k|
 
-Saddle remedy (a departure from the paper, ``../shared/paper/READING.md`` section 2, "KNOWN
-LIMITATION"): a pure gradient field around a disc has a saddle on the upstream face where the
+Saddle remedy (a departure from the paper, docs/reading.md, "the saddle in front of an
+obstacle"): a pure gradient field around a disc has a saddle on the upstream face where the
 repulsion is exactly anti-parallel to the attraction; a VSP whose slot runs through the disc
 centre stalls there. The remedy adds a tangential (non-gradient) component, in the spirit of
 the vortex fields of De Luca & Oriolo (1994), that is *zero unless* the VSP is on the
@@ -30,19 +30,24 @@ t_hat is the unit tangent of the disc (orthogonal to n) that points to the side 
 obstacle's centre line (the line through O_k along the slot velocity p_ri) where the slot
 lies; a slot on the line takes the VSP's side, and a VSP on the line the left (+90 degree)
 side. Away from the saddle cone (w = 0) the field is exactly the printed one.
+
+Exact restructurings (same value, less work): a pair whose squared distance exceeds
+R_s^2 (1 + 1e-12) is beyond R_s for sure, so its square root is skipped (:func:`_cut2`);
+from ``cell_min`` agents on, the pairs within R_s come from the cell list of
+:mod:`flotilla.formation.cells` (each pair once, both agents updated: the pair terms are
+exact negatives). Positions are (2, N) arrays, agents contiguous.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-#: ``saddle_remedy`` codes used inside the compiled core.
-REMEDY_NONE = 0
-REMEDY_TANGENTIAL = 1
+from ..params import REMEDY_NONE, REMEDY_TANGENTIAL  # noqa: F401 (the remedy codes)
+from ..vmath import jit
+from .cells import build_cells, neighbour_cell
 
 
-@njit(cache=True)
+@jit
 def potential(x, k, r_safe):
     """phi(X) of eq. 13 (J per unit mass, i.e. m^2/s^2 with k in m^3/s^2)."""
     if x <= 0.0 or x > r_safe:
@@ -50,29 +55,91 @@ def potential(x, k, r_safe):
     return 0.5 * k * (1.0 / x - 1.0 / r_safe)
 
 
-@njit(cache=True)
-def agent_repulsion(q, k, r_safe):
-    """s_i of eq. 45 for every VSP: q (N, 2) -> (N, 2), m/s^2."""
-    n = q.shape[0]
-    out = np.zeros((n, 2))
+@jit
+def _cut2(r_safe):
+    """A bound on the squared distance beyond which sqrt(d2) > r_safe for sure (the margin
+    covers the rounding of r_safe^2 and of the square root), so the exact test
+    0 < sqrt(d2) <= r_safe is needed only below it; NaN fails the bound and takes the test."""
+    return r_safe * r_safe * (1.0 + 1e-12)
+
+
+@jit
+def agent_repulsion(q, k, r_safe, out):
+    """s_i of eq. 45 for every VSP into ``out`` (2, N), m/s^2, all pairs (j in index order)."""
+    n = q.shape[1]
+    cut2 = _cut2(r_safe)
     for i in range(n):
+        sx = 0.0
+        sy = 0.0
         for j in range(n):
             if j == i:
                 continue
-            dx = q[i, 0] - q[j, 0]
-            dy = q[i, 1] - q[j, 1]
-            d = np.sqrt(dx * dx + dy * dy)
+            dx = q[0, i] - q[0, j]
+            dy = q[1, i] - q[1, j]
+            d2 = dx * dx + dy * dy
+            if d2 > cut2:
+                continue
+            d = np.sqrt(d2)
             if 0.0 < d <= r_safe:
                 g = 0.5 * k / (d * d * d)
-                out[i, 0] += g * dx
-                out[i, 1] += g * dy
-    return out
+                sx += g * dx
+                sy += g * dy
+        out[0, i] = sx
+        out[1, i] = sy
 
 
-@njit(cache=True)
-def _sign_side(u, w, tol):
+@jit
+def _pair_force(q, i, j, k, r_safe, out):
+    """Add the eq. 45 term of the pair (i, j) to both agents (exact negatives)."""
+    dx = q[0, i] - q[0, j]
+    dy = q[1, i] - q[1, j]
+    d2 = dx * dx + dy * dy
+    if d2 > _cut2(r_safe):
+        return
+    d = np.sqrt(d2)
+    if 0.0 < d <= r_safe:
+        g = 0.5 * k / (d * d * d)
+        out[0, i] += g * dx
+        out[1, i] += g * dy
+        out[0, j] -= g * dx
+        out[1, j] -= g * dy
+
+
+@jit
+def agent_repulsion_cells(q, k, r_safe, out, cl):
+    """s_i of eq. 45 into ``out`` (2, N) through the cell list: each pair within R_s once.
+    Falls back to :func:`agent_repulsion` when the cell list cannot be built. Returns the
+    number of pairs examined."""
+    n = q.shape[1]
+    nx, ny, _, _, _ = build_cells(q, r_safe, cl)
+    if nx == 0:
+        agent_repulsion(q, k, r_safe, out)
+        return n * (n - 1) // 2
+    for i in range(n):
+        out[0, i] = 0.0
+        out[1, i] = 0.0
+    start = cl.start
+    order = cl.order
+    examined = 0
+    for cy in range(ny):
+        for cx in range(nx):
+            c = cy * nx + cx
+            for a in range(start[c], start[c + 1]):
+                i = order[a]
+                for nb in range(-1, 4):  # own cell (later points), then the half stencil
+                    c2 = c if nb < 0 else neighbour_cell(cx, cy, nb, nx, ny)
+                    if c2 < 0:
+                        continue
+                    for b in range(a + 1 if nb < 0 else start[c2], start[c2 + 1]):
+                        _pair_force(q, i, order[b], k, r_safe, out)
+                        examined += 1
+    return examined
+
+
+@jit
+def _side(ux, uy, wx, wy, tol):
     """Sign of cross(u, w) with a dead zone |cross| <= tol mapped to 0."""
-    c = u[0] * w[1] - u[1] * w[0]
+    c = ux * wy - uy * wx
     if c > tol:
         return 1.0
     if c < -tol:
@@ -80,80 +147,78 @@ def _sign_side(u, w, tol):
     return 0.0
 
 
-@njit(cache=True)
-def saddle_tangent(q_i, q_slot, p_slot, attraction, n, centre, radius, saddle_angle):
-    """Weight w in [0, 1] and unit tangent t_hat of the saddle remedy (module docstring)."""
-    t_hat = np.zeros(2)
-    a_norm = np.sqrt(attraction[0] ** 2 + attraction[1] ** 2)
+@jit
+def saddle_tangent(qx, qy, qsx, qsy, psx, psy, ax, ay, nx, ny, cx, cy, radius, cos_on):
+    """(w, t_x, t_y): weight w in [0, 1] and unit tangent t_hat of the saddle remedy (module
+    docstring) for the VSP at (qx, qy), its slot (qsx, qsy) moving at (psx, psy), attraction
+    (ax, ay), outward normal (nx, ny) of the obstacle centred at (cx, cy);
+    cos_on = cos(saddle_angle)."""
+    a_norm = np.sqrt(ax ** 2 + ay ** 2)
     if a_norm == 0.0:
-        return 0.0, t_hat
-    cos_t = -(attraction[0] * n[0] + attraction[1] * n[1]) / a_norm
-    cos_on = np.cos(saddle_angle)
+        return 0.0, 0.0, 0.0
+    cos_t = -(ax * nx + ay * ny) / a_norm
     w = min(max((cos_t - cos_on) / (1.0 - cos_on), 0.0), 1.0)
     if w == 0.0:
-        return 0.0, t_hat
-    p_norm = np.sqrt(p_slot[0] ** 2 + p_slot[1] ** 2)
-    u = p_slot / p_norm if p_norm > 1e-12 else attraction / a_norm
-    cos_f = -(u[0] * n[0] + u[1] * n[1])  # upstream face: n close to -u
+        return 0.0, 0.0, 0.0
+    p_norm = np.sqrt(psx ** 2 + psy ** 2)
+    if p_norm > 1e-12:
+        ux = psx / p_norm
+        uy = psy / p_norm
+    else:
+        ux = ax / a_norm
+        uy = ay / a_norm
+    cos_f = -(ux * nx + uy * ny)  # upstream face: n close to -u
     w *= min(max((cos_f - cos_on) / (1.0 - cos_on), 0.0), 1.0)
     if w == 0.0:
-        return 0.0, t_hat
+        return 0.0, 0.0, 0.0
     tol = 1e-9 * radius
-    side = _sign_side(u, q_slot - centre, tol)
+    side = _side(ux, uy, qsx - cx, qsy - cy, tol)
     if side == 0.0:
-        side = _sign_side(u, q_i - centre, tol)
+        side = _side(ux, uy, qx - cx, qy - cy, tol)
     if side == 0.0:
         side = 1.0
-    perp = side * np.array([-u[1], u[0]])
-    along = perp[0] * n[0] + perp[1] * n[1]
-    t = perp - along * n
-    t_norm = np.sqrt(t[0] ** 2 + t[1] ** 2)
+    px = side * -uy
+    py = side * ux
+    along = px * nx + py * ny
+    tx = px - along * nx
+    ty = py - along * ny
+    t_norm = np.sqrt(tx ** 2 + ty ** 2)
     if t_norm < 1e-12:
-        t_hat[0] = -side * n[1]
-        t_hat[1] = side * n[0]
-    else:
-        t_hat = t / t_norm
-    return w, t_hat
+        return w, -side * ny, side * nx
+    return w, tx / t_norm, ty / t_norm
 
 
-@njit(cache=True)
-def obstacle_repulsion(q, q_slot, p_slot, attraction, obstacles, k, r_safe, remedy, saddle_gain,
-                       saddle_angle):
-    """s_ik of eqs. 46-47 summed over obstacles, for every VSP: (N, 2), m/s^2.
+@jit
+def obstacle_repulsion(qx, qy, qsx, qsy, psx, psy, ax, ay, obstacles, k, r_safe, remedy,
+                       saddle_gain, cos_on):
+    """s_ik of eqs. 46-47 summed over the obstacles for one VSP at (qx, qy), m/s^2, with the
+    saddle remedy when ``remedy`` is true (slot, slot velocity and attraction as in
+    :func:`saddle_tangent`). ``obstacles`` rows are [O_x, O_y, R_k] (m). A VSP inside a disc
+    gets no force here: that is a failure the simulator reports, not a state to integrate
+    through."""
+    ox = 0.0
+    oy = 0.0
+    for kk in range(obstacles.shape[0]):
+        relx = qx - obstacles[kk, 0]
+        rely = qy - obstacles[kk, 1]
+        rho = np.sqrt(relx ** 2 + rely ** 2)
+        d = rho - obstacles[kk, 2]
+        if not (0.0 < d <= r_safe):
+            continue
+        nx = relx / rho
+        ny = rely / rho
+        mag = 0.5 * k / (d * d)
+        ox += mag * nx
+        oy += mag * ny
+        if remedy:
+            w, tx, ty = saddle_tangent(qx, qy, qsx, qsy, psx, psy, ax, ay, nx, ny,
+                                       obstacles[kk, 0], obstacles[kk, 1], obstacles[kk, 2],
+                                       cos_on)
+            if w > 0.0:
+                ox += saddle_gain * w * mag * tx
+                oy += saddle_gain * w * mag * ty
+    return ox, oy
 
-    ``obstacles`` rows are [O_x, O_y, R_k] (m). ``remedy`` is ``REMEDY_NONE`` (the printed law)
-    or ``REMEDY_TANGENTIAL`` (module docstring). A VSP inside a disc gets no force here: that
-    is a failure the simulator reports, not a state to integrate through.
-    """
-    n_agents = q.shape[0]
-    out = np.zeros((n_agents, 2))
-    for i in range(n_agents):
-        for kk in range(obstacles.shape[0]):
-            centre = obstacles[kk, :2]
-            radius = obstacles[kk, 2]
-            rel = q[i] - centre
-            rho = np.sqrt(rel[0] ** 2 + rel[1] ** 2)
-            d = rho - radius
-            if not (0.0 < d <= r_safe):
-                continue
-            n = rel / rho
-            mag = 0.5 * k / (d * d)
-            out[i] += mag * n
-            if remedy == REMEDY_TANGENTIAL:
-                w, t_hat = saddle_tangent(q[i], q_slot[i], p_slot[i], attraction[i], n, centre,
-                                          radius, saddle_angle)
-                if w > 0.0:
-                    out[i] += saddle_gain * w * mag * t_hat
-    return out
 
-
-@njit(cache=True)
-def obstacle_distances(q, obstacles):
-    """d_ik = |q_i - O_k| - R_k for every agent and obstacle: (N, K), m (negative inside)."""
-    out = np.empty((q.shape[0], obstacles.shape[0]))
-    for i in range(q.shape[0]):
-        for kk in range(obstacles.shape[0]):
-            dx = q[i, 0] - obstacles[kk, 0]
-            dy = q[i, 1] - obstacles[kk, 1]
-            out[i, kk] = np.sqrt(dx * dx + dy * dy) - obstacles[kk, 2]
-    return out
+__all__ = ["potential", "agent_repulsion", "agent_repulsion_cells", "saddle_tangent",
+           "obstacle_repulsion", "REMEDY_NONE", "REMEDY_TANGENTIAL"]

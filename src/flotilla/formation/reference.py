@@ -11,37 +11,28 @@ p_r = [1, 0] m/s).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from ..linalg import matvec
+from ..vmath import jit
 
 
-@njit(cache=True)
-def rotation2(angle):
-    """Planar rotation R2(alpha) of eq. 8."""
-    c = np.cos(angle)
-    s = np.sin(angle)
-    out = np.empty((2, 2))
-    out[0, 0] = c
-    out[0, 1] = -s
-    out[1, 0] = s
-    out[1, 1] = c
+@jit
+def slot_offsets(offsets, heading):
+    """R2(psi_r) l_i (eq. 42) for the offset rows l_i of ``offsets`` (N, 2), as (2, N) (m)."""
+    c = np.cos(heading)
+    s = np.sin(heading)
+    out = np.empty((2, offsets.shape[0]))
+    for i in range(offsets.shape[0]):
+        out[0, i] = c * offsets[i, 0] + (-s) * offsets[i, 1]
+        out[1, i] = s * offsets[i, 0] + c * offsets[i, 1]
     return out
 
 
-@njit(cache=True)
-def slots(t, ref_position, ref_velocity, ref_heading, offsets):
-    """Slot positions q_ri (N, 2) and velocities p_ri (N, 2) at time t (eq. 42).
+@jit
+def reference_point(t, ref_position, ref_velocity):
+    """(q_r, p_r) at time t: q_r = q_r(0) + p_r t (eq. 42), each a pair (x, y), m and m/s."""
+    qx = ref_position[0] + ref_velocity[0] * t
+    qy = ref_position[1] + ref_velocity[1] * t
+    return qx, qy, ref_velocity[0], ref_velocity[1]
 
-    ``ref_position`` is q_r at t = 0 (m), ``ref_velocity`` p_r (m/s), ``ref_heading`` psi_r
-    (rad, constant, so R2_dot = 0), ``offsets`` the rows l_i (m).
-    """
-    n = offsets.shape[0]
-    rot = rotation2(ref_heading)
-    q_ref = ref_position + ref_velocity * t
-    q = np.empty((n, 2))
-    p = np.empty((n, 2))
-    for i in range(n):
-        q[i] = q_ref + matvec(rot, offsets[i])
-        p[i] = ref_velocity
-    return q, p
+
+__all__ = ["slot_offsets", "reference_point"]

@@ -7,36 +7,49 @@ VSP i (eq. 43)::
 
 Desired pose eta_d = [q_i, psi_d], psi_d = atan2(p_y, p_x). The paper prints
 arctan(v/u); atan2 keeps the quadrant and psi_d is carried as a state with the exact
-derivative below, so it stays continuous through +-pi (``READING.md`` section 2)::
+derivative below, so it stays continuous through +-pi (docs/reading.md)::
 
     psi_d_dot = (p_x tau_y - p_y tau_x) / (p_x^2 + p_y^2)
+
+The planner does not depend on the vehicles, so the engine integrates the VSPs' RK4 stages
+before the vehicles' (:mod:`flotilla.engine.step`).
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
-
-from .potential import agent_repulsion, obstacle_repulsion
-
-
-@njit(cache=True)
-def attraction(q, p, q_slot, p_slot, c1, c2):
-    """c1 (q_ri - q_i) + c2 (p_ri - p_i), the formation part of eq. 44 (N, 2), m/s^2."""
-    return c1 * (q_slot - q) + c2 * (p_slot - p)
+from ..vmath import jit
+from .potential import agent_repulsion, agent_repulsion_cells, obstacle_repulsion
+from .reference import reference_point
 
 
-@njit(cache=True)
-def vsp_input(q, p, q_slot, p_slot, obstacles, c1, c2, k, r_safe, remedy, saddle_gain,
-              saddle_angle):
-    """tau_i of eq. 44 for every VSP (N, 2), m/s^2."""
-    a = attraction(q, p, q_slot, p_slot, c1, c2)
-    return (a + agent_repulsion(q, k, r_safe)
-            + obstacle_repulsion(q, q_slot, p_slot, a, obstacles, k, r_safe, remedy, saddle_gain,
-                                 saddle_angle))
+@jit
+def vsp_input(t, q, p, slot_offset, ref_position, ref_velocity, obstacles, c1, c2, k, r_safe,
+              remedy, saddle_gain, cos_on, use_cells, rep, cl, tau, psi_d_dot):
+    """tau_i of eq. 44 (with eqs. 45-47 and the saddle remedy) into ``tau`` (2, N) and
+    psi_d_dot into ``psi_d_dot`` (N,) for every VSP at time t. ``q``, ``p`` (2, N) VSP
+    positions and velocities, ``slot_offset`` (2, N) R2(psi_r) l_i; ``rep`` (2, N) scratch
+    for s_i (through the cell list ``cl`` when ``use_cells``)."""
+    if use_cells:
+        agent_repulsion_cells(q, k, r_safe, rep, cl)
+    else:
+        agent_repulsion(q, k, r_safe, rep)
+    qrx, qry, prx, pry = reference_point(t, ref_position, ref_velocity)
+    for i in range(q.shape[1]):
+        qx = q[0, i]
+        qy = q[1, i]
+        qsx = qrx + slot_offset[0, i]
+        qsy = qry + slot_offset[1, i]
+        ax = c1 * (qsx - qx) + c2 * (prx - p[0, i])
+        ay = c1 * (qsy - qy) + c2 * (pry - p[1, i])
+        ox, oy = obstacle_repulsion(qx, qy, qsx, qsy, prx, pry, ax, ay, obstacles, k, r_safe,
+                                    remedy, saddle_gain, cos_on)
+        tx = ax + rep[0, i] + ox
+        ty = ay + rep[1, i] + oy
+        tau[0, i] = tx
+        tau[1, i] = ty
+        px = p[0, i]
+        py = p[1, i]
+        psi_d_dot[i] = (px * ty - py * tx) / (px ** 2 + py ** 2)
 
 
-@njit(cache=True)
-def heading_rate(p, tau):
-    """psi_d_dot = (p_x tau_y - p_y tau_x)/|p|^2 for every VSP (N,), rad/s (inf at |p| = 0)."""
-    return (p[:, 0] * tau[:, 1] - p[:, 1] * tau[:, 0]) / (p[:, 0] ** 2 + p[:, 1] ** 2)
+__all__ = ["vsp_input"]

@@ -1,1 +1,10 @@
-"""Vehicle models. Each model is a set of pure ``@njit`` functions of one agent's arrays."""
+"""Vehicle models: compiled functions of the fleet's arrays (axis, agent) in
+:mod:`flotilla.vehicles.auv3dof` (eq. 41), and the paper's vehicle constants here (plain
+Python, so that reading a scenario loads no compiled code)."""
+
+#: Paper values (section 6). Units: kg, kg, kg m^2.
+PAPER_MASS = (215.0, 215.0, 80.0)
+#: Linear damping [N s/m, N s/m, N m s/rad].
+PAPER_DAMPING_LINEAR = (100.0, 200.0, 50.0)
+#: Quadratic damping [N s^2/m^2, N s^2/m^2, N m s^2/rad^2].
+PAPER_DAMPING_QUADRATIC = (100.0, 300.0, 50.0)

@@ -20,71 +20,58 @@ C(nu) = [[0, 0, -m22 v], [0, 0, m11 u], [m22 v, -m11 u, 0]] and
 D(nu) = diag(d_lin + d_quad |nu|), d_lin = [100, 200, 50], d_quad = [100, 300, 50]
 (N s/m, N s^2/m^2 and the yaw equivalents). ``f`` is the dynamics the controller does not
 know and the RBF network learns; M is known to the controller.
+
+Written out (M diagonal, C and D as above)::
+
+    f_u = ( m22 v r - (d_lin,u + d_quad,u |u|) u) / m11
+    f_v = (-m11 u r - (d_lin,v + d_quad,v |v|) v) / m22
+    f_r = (-(m22 v u - m11 u v) - (d_lin,r + d_quad,r |r|) r) / m33
+
+The compiled functions work on all agents at once: arrays (3, N), agents contiguous.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
-
-from ..linalg import matvec
-
-#: Paper values (section 6). Units: kg, kg, kg m^2.
-PAPER_MASS = (215.0, 215.0, 80.0)
-#: Linear damping [N s/m, N s/m, N m s/rad].
-PAPER_DAMPING_LINEAR = (100.0, 200.0, 50.0)
-#: Quadratic damping [N s^2/m^2, N s^2/m^2, N m s^2/rad^2].
-PAPER_DAMPING_QUADRATIC = (100.0, 300.0, 50.0)
+from ..vmath import flat, jit
+from . import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS  # noqa: F401
 
 
-@njit(cache=True)
-def rotation(psi):
-    """Body-to-earth rotation R(psi) of eq. 41, a 3x3 matrix."""
-    c = np.cos(psi)
-    s = np.sin(psi)
-    out = np.zeros((3, 3))
-    out[0, 0] = c
-    out[0, 1] = -s
-    out[1, 0] = s
-    out[1, 1] = c
-    out[2, 2] = 1.0
-    return out
+@jit
+def kinematics(nu, cos_psi, sin_psi, pose_dot):
+    """eta_dot = R(psi) nu (eq. 41) into ``pose_dot`` (3, N)."""
+    for i in range(nu.shape[1]):
+        c = cos_psi[i]
+        s = sin_psi[i]
+        u = nu[0, i]
+        v = nu[1, i]
+        pose_dot[0, i] = c * u + (-s) * v
+        pose_dot[1, i] = s * u + c * v
+        pose_dot[2, i] = nu[2, i]
 
 
-@njit(cache=True)
-def coriolis(nu, mass):
-    """Coriolis-centripetal matrix C(nu) of eq. 41 (skew-symmetric)."""
-    u, v = nu[0], nu[1]
-    out = np.zeros((3, 3))
-    out[0, 2] = -mass[1] * v
-    out[1, 2] = mass[0] * u
-    out[2, 0] = mass[1] * v
-    out[2, 1] = -mass[0] * u
-    return out
+@jit
+def uncertainty(nu, mass, damp_lin, damp_quad, inv_mass, f):
+    """f(nu) = M^-1 (-C(nu) nu - D(nu) nu) (eq. 41, module docstring) into ``f`` (3, N): the
+    dynamics the network learns. ``inv_mass`` = 1/mass."""
+    for i in range(nu.shape[1]):
+        u = nu[0, i]
+        v = nu[1, i]
+        r = nu[2, i]
+        f[0, i] = (-((-mass[1] * v) * r) - (damp_lin[0] + damp_quad[0] * abs(u)) * u) * inv_mass[0]
+        f[1, i] = (-((mass[0] * u) * r) - (damp_lin[1] + damp_quad[1] * abs(v)) * v) * inv_mass[1]
+        f[2, i] = ((-((mass[1] * v) * u + (-mass[0] * u) * v)
+                    - (damp_lin[2] + damp_quad[2] * abs(r)) * r) * inv_mass[2])
 
 
-@njit(cache=True)
-def damping(nu, damp_lin, damp_quad):
-    """Damping matrix D(nu) = diag(d_lin + d_quad |nu|) of eq. 41."""
-    out = np.zeros((3, 3))
-    for j in range(3):
-        out[j, j] = damp_lin[j] + damp_quad[j] * abs(nu[j])
-    return out
+@jit
+def dynamics(f, acc, nu_dot):
+    """nu_dot = f(nu) + M^-1 mu (eq. 41) into ``nu_dot`` (3, N); ``acc`` = M^-1 mu."""
+    ff = flat(f)
+    af = flat(acc)
+    of = flat(nu_dot)
+    for k in range(ff.shape[0]):
+        of[k] = ff[k] + af[k]
 
 
-@njit(cache=True)
-def uncertainty(nu, mass, damp_lin, damp_quad):
-    """f(nu) = M^-1 (-C(nu) nu - D(nu) nu), eq. 41: the dynamics the network learns."""
-    return (-matvec(coriolis(nu, mass), nu) - matvec(damping(nu, damp_lin, damp_quad), nu)) / mass
-
-
-@njit(cache=True)
-def kinematics(eta, nu):
-    """eta_dot = R(psi) nu, eq. 41."""
-    return matvec(rotation(eta[2]), nu)
-
-
-@njit(cache=True)
-def dynamics(nu, mu, mass, damp_lin, damp_quad):
-    """nu_dot = f(nu) + M^-1 mu, eq. 41 (M diagonal)."""
-    return uncertainty(nu, mass, damp_lin, damp_quad) + mu / mass
+__all__ = ["kinematics", "uncertainty", "dynamics", "PAPER_MASS", "PAPER_DAMPING_LINEAR",
+           "PAPER_DAMPING_QUADRATIC"]

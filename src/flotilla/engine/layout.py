@@ -1,0 +1,317 @@
+"""What the engine knows about memory: the state layout, the engine's parameters, the record,
+the monitors and the failure codes. Nothing here computes an equation.
+
+The state
+---------
+:class:`State` holds, agents on the leading axis (N agents, P RBF nodes):
+
+==============  =========  ===============================================  ===========
+field           shape      meaning                                          unit
+==============  =========  ===============================================  ===========
+pose            (N, 3)     eta = [x, y, psi]                                m, m, rad
+velocity        (N, 3)     nu = [u, v, r] (body frame)                      m/s, rad/s
+vsp_position    (N, 2)     q, VSP position                                  m
+vsp_velocity    (N, 2)     p, VSP velocity                                  m/s
+psi_d           (N,)       desired heading                                  rad
+nu_e            (N, 3)     Levant state (eq. 51)                            m/s, rad/s
+nu_g            (N, 3)     Levant state (eq. 51)                            m/s^2, rad/s^2
+nu_hat          (N, 3)     SPEM estimate of nu (eq. 53)                     m/s, rad/s
+weights         (N, 3, P)  RBF weights W^T (eq. 54): row a = output axis a  m/s^2
+integrals       (N, 4)     [int|e1|, int t|e1|, int|e_f|, int t|e_f|] dt    see INTEGRALS
+==============  =========  ===============================================  ===========
+
+The integrator works on one flat float64 vector in this field order; :func:`unpack` is the
+only place that knows the offsets and returns views (no copy), so writing into a
+:class:`State` of :func:`empty_state` fills the flat vector. Inside a step the engine works
+on structure-of-arrays copies (axis first, agents contiguous: lanes = agents), gathered and
+scattered by :func:`load_vehicles` / :func:`store_vehicles` and :func:`load_vsps` /
+:func:`store_vsps`; the rows of the vehicle block are the slices below.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..vmath import jit
+
+
+class State(NamedTuple):
+    pose: np.ndarray
+    velocity: np.ndarray
+    vsp_position: np.ndarray
+    vsp_velocity: np.ndarray
+    psi_d: np.ndarray
+    nu_e: np.ndarray
+    nu_g: np.ndarray
+    nu_hat: np.ndarray
+    weights: np.ndarray
+    integrals: np.ndarray
+
+
+#: Integral columns of ``State.integrals`` (units m s, m s^2, m/s, m: the norms mix axes).
+INTEGRALS = ("tracking_iae", "tracking_itae", "learning_iae", "learning_itae")
+
+#: Rows of the vehicle block (NV, N) of a step: the per-agent state the RK4 stages carry.
+POSE = slice(0, 3)
+NU = slice(3, 6)
+NU_E = slice(6, 9)
+NU_G = slice(9, 12)
+NU_HAT = slice(12, 15)
+INTEG = slice(15, 19)
+NV = 19
+
+
+@jit
+def state_size(n, n_rbf):
+    """Length of the flat state vector for n agents and n_rbf nodes."""
+    return n * (3 + 3 + 2 + 2 + 1 + 3 + 3 + 3 + 3 * n_rbf + 4)
+
+
+@jit
+def unpack(x, n, n_rbf):
+    """Views of the flat vector x as a :class:`State`."""
+    a = 0
+    pose = x[a:a + 3 * n].reshape((n, 3))
+    a += 3 * n
+    velocity = x[a:a + 3 * n].reshape((n, 3))
+    a += 3 * n
+    q = x[a:a + 2 * n].reshape((n, 2))
+    a += 2 * n
+    p = x[a:a + 2 * n].reshape((n, 2))
+    a += 2 * n
+    psi_d = x[a:a + n]
+    a += n
+    nu_e = x[a:a + 3 * n].reshape((n, 3))
+    a += 3 * n
+    nu_g = x[a:a + 3 * n].reshape((n, 3))
+    a += 3 * n
+    nu_hat = x[a:a + 3 * n].reshape((n, 3))
+    a += 3 * n
+    weights = x[a:a + 3 * n_rbf * n].reshape((n, 3, n_rbf))
+    a += 3 * n_rbf * n
+    integrals = x[a:a + 4 * n].reshape((n, 4))
+    return State(pose, velocity, q, p, psi_d, nu_e, nu_g, nu_hat, weights, integrals)
+
+
+@jit
+def empty_state(n, n_rbf):
+    """A zero flat vector and its :class:`State` views."""
+    x = np.zeros(state_size(n, n_rbf))
+    return x, unpack(x, n, n_rbf)
+
+
+@jit
+def load_vehicles(s, y):
+    """The vehicle block y (NV, N) from the State views s (rows: module constants)."""
+    for i in range(s.pose.shape[0]):
+        for a in range(3):
+            y[a, i] = s.pose[i, a]
+            y[3 + a, i] = s.velocity[i, a]
+            y[6 + a, i] = s.nu_e[i, a]
+            y[9 + a, i] = s.nu_g[i, a]
+            y[12 + a, i] = s.nu_hat[i, a]
+        for a in range(4):
+            y[15 + a, i] = s.integrals[i, a]
+
+
+@jit
+def store_vehicles(y, s):
+    """Write the vehicle block y (NV, N) into the State views s."""
+    for i in range(s.pose.shape[0]):
+        for a in range(3):
+            s.pose[i, a] = y[a, i]
+            s.velocity[i, a] = y[3 + a, i]
+            s.nu_e[i, a] = y[6 + a, i]
+            s.nu_g[i, a] = y[9 + a, i]
+            s.nu_hat[i, a] = y[12 + a, i]
+        for a in range(4):
+            s.integrals[i, a] = y[15 + a, i]
+
+
+@jit
+def load_vsps(s, q, p, psi_d):
+    """VSP positions q, velocities p (2, N) and psi_d (N,) from the State views s."""
+    for i in range(s.pose.shape[0]):
+        for a in range(2):
+            q[a, i] = s.vsp_position[i, a]
+            p[a, i] = s.vsp_velocity[i, a]
+        psi_d[i] = s.psi_d[i]
+
+
+@jit
+def store_vsps(q, p, psi_d, s):
+    """Write VSP positions, velocities and psi_d into the State views s."""
+    for i in range(s.pose.shape[0]):
+        for a in range(2):
+            s.vsp_position[i, a] = q[a, i]
+            s.vsp_velocity[i, a] = p[a, i]
+        s.psi_d[i] = psi_d[i]
+
+
+# ---------------------------------------------------------------------------------------------
+# Failure codes
+# ---------------------------------------------------------------------------------------------
+
+OK, LEFT_FUNNEL, ENTERED_OBSTACLE, VSP_STALLED, DIVERGED = 0, 1, 2, 3, 4
+KIND_NAMES = {LEFT_FUNNEL: "left_funnel", ENTERED_OBSTACLE: "entered_obstacle",
+              VSP_STALLED: "vsp_stalled", DIVERGED: "diverged"}
+AXES = ("x", "y", "psi")
+
+
+# ---------------------------------------------------------------------------------------------
+# Monitors and record
+# ---------------------------------------------------------------------------------------------
+
+class Monitor(NamedTuple):
+    """Running extrema and timers over every integration step (mutated by the loop)."""
+
+    min_obstacle: np.ndarray  #: (K,) min |eta_xy - O_k| over agents and steps, m
+    min_obstacle_agent: np.ndarray  #: (K,) int, 0-based agent of that minimum
+    min_pair: np.ndarray  #: (1,) min inter-agent distance of the AUVs, m
+    min_pair_agents: np.ndarray  #: (2,) int, 0-based pair
+    min_pair_time: np.ndarray  #: (1,) time of that minimum, s
+    error_min: np.ndarray  #: (N, 3) min e1 over t >= transient
+    error_max: np.ndarray  #: (N, 3) max e1 over t >= transient
+    last_unsettled: np.ndarray  #: (N,) last time some |e1_j| > band (-1: never)
+    funnel_margin: np.ndarray  #: (1,) min (m - |e1|)/m
+    grid_out_time: np.ndarray  #: (N,) time with nu outside the RBF grid box, s
+    stall_timer: np.ndarray  #: (N,) current time below stall_speed, s
+    stall_onset: np.ndarray  #: (N,) time a stall event began (NaN: none)
+    max_heading_rate: np.ndarray  #: (N,) max |psi_d_dot|, rad/s
+    max_control: np.ndarray  #: (N, 3) max |mu|
+
+
+def new_monitor(n: int, k: int) -> Monitor:
+    return Monitor(
+        np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
+        np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
+        np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
+        np.zeros((n, 3)))
+
+
+class Record(NamedTuple):
+    """Saved samples of one chunk (time on the leading axis, then agents)."""
+
+    time: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    desired_pose: np.ndarray
+    tracking_error: np.ndarray
+    funnel: np.ndarray
+    control: np.ndarray
+    virtual_control: np.ndarray
+    vsp_position: np.ndarray
+    vsp_velocity: np.ndarray
+    f: np.ndarray
+    f_estimate: np.ndarray
+    prediction_error: np.ndarray
+    weight_norm: np.ndarray
+    integrals: np.ndarray
+
+
+@jit
+def new_record(n_save, n):
+    z3 = np.zeros((n_save, n, 3))
+    return Record(np.zeros(n_save), z3.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(n_save),
+                  z3.copy(), z3.copy(), np.zeros((n_save, n, 2)), np.zeros((n_save, n, 2)),
+                  z3.copy(), z3.copy(), z3.copy(), np.zeros((n_save, n)), np.zeros((n_save, n, 4)))
+
+
+@jit
+def truncate(rec, j):
+    """The first j samples of a record (views)."""
+    return Record(rec.time[:j], rec.pose[:j], rec.velocity[:j], rec.desired_pose[:j],
+                  rec.tracking_error[:j], rec.funnel[:j], rec.control[:j], rec.virtual_control[:j],
+                  rec.vsp_position[:j], rec.vsp_velocity[:j], rec.f[:j], rec.f_estimate[:j],
+                  rec.prediction_error[:j], rec.weight_norm[:j], rec.integrals[:j])
+
+
+def concat_records(records: list) -> Record:
+    return Record(*[np.concatenate([getattr(r, f) for r in records]) for f in Record._fields])
+
+
+# ---------------------------------------------------------------------------------------------
+# The engine's parameters
+# ---------------------------------------------------------------------------------------------
+
+#: Fleets with at least this many agents use the cell list (below it all pairs are cheaper).
+CELL_MIN = 64
+
+
+class EngineParams(NamedTuple):
+    """:class:`~flotilla.params.Params` as the compiled step reads it (:func:`prepare`):
+    derived values computed once (M^-1, R2(psi_r) l_i, cos of the remedy angle, kc3 lx^kr,
+    the RBF grid axes), arrays in the engine's (axis, agent) layout. SI units."""
+
+    mass: np.ndarray  #: (3,) kg, kg, kg m^2
+    inv_mass: np.ndarray  #: (3,) 1/mass
+    damp_lin: np.ndarray  #: (3,)
+    damp_quad: np.ndarray  #: (3,)
+    slot_offset: np.ndarray  #: (2, N) R2(psi_r) l_i, m
+    ref_position: np.ndarray  #: (2,) q_r(0), m
+    ref_velocity: np.ndarray  #: (2,) p_r, m/s
+    obstacles: np.ndarray  #: (K, 3) [O_x, O_y, R_k], m
+    c1: float
+    c2: float
+    k_rep: float
+    r_safe: float
+    remedy: bool
+    saddle_gain: float
+    cos_saddle: float  #: cos(saddle_angle)
+    funnel_kb: float
+    funnel_kl: float
+    funnel_kz: float
+    k1: float
+    kc1: float
+    kr: float
+    k2: float
+    kc2: float
+    lev_ka: float
+    lev_kb: float
+    k3: float
+    kc3_lx: float  #: kc3 lx^kr (eq. 53)
+    c_lx: float  #: composite * lx (eq. 54)
+    lam: float
+    k4: float
+    rbf_width: float
+    centres: np.ndarray  #: (P, 3) RBF centres
+    separable: bool  #: the centres are a u-major tensor grid (learning.rbf)
+    axis_u: np.ndarray  #: grid axes of the centres, or length 1 (unused) when not separable
+    axis_v: np.ndarray
+    axis_r: np.ndarray
+    use_cells: bool  #: N >= cell_min: cell list for the repulsion and the min distance
+
+
+def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
+    """The :class:`EngineParams` of ``p`` (Params). ``cell_min``: fleets this large use the
+    cell list; ``separable=False`` forces the direct RBF form (tests)."""
+    from ..formation.reference import slot_offsets
+    from ..learning.grid import grid_axes
+
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    axes = grid_axes(p.rbf_centres) if separable else None
+    one = np.zeros(1)
+    au, av, ar = axes if axes is not None else (one, one, one)
+    n = p.offsets.shape[0]
+    mass = f64(p.mass)
+    with np.errstate(divide="ignore", over="ignore"):  # a zero or tiny mass gives inf (diverges)
+        inv_mass = f64(1.0 / mass)
+    return EngineParams(
+        mass, inv_mass, f64(p.damp_lin), f64(p.damp_quad),
+        slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
+        f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
+        float(p.c1), float(p.c2), float(p.k_rep), float(p.r_safe), bool(p.saddle_remedy == 1),
+        float(p.saddle_gain), float(np.cos(p.saddle_angle)), float(p.funnel_kb),
+        float(p.funnel_kl), float(p.funnel_kz), float(p.k1), float(p.kc1), float(p.kr),
+        float(p.k2), float(p.kc2), float(p.lev_ka), float(p.lev_kb), float(p.k3),
+        float(p.kc3 * p.lx ** p.kr), float(p.composite * p.lx), float(p.lam), float(p.k4),
+        float(p.rbf_width), f64(p.rbf_centres), axes is not None, f64(au), f64(av), f64(ar),
+        bool(n >= cell_min))
+
+
+__all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
+           "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
+           "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "KIND_NAMES",
+           "AXES", "CELL_MIN", "NV"]

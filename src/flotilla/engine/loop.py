@@ -1,0 +1,279 @@
+"""The compiled simulation loop and its Python driver: single runs and batches use the same
+:func:`run_chunk`.
+
+The loop integrates the closed loop of all agents with fixed-step RK4 for a *chunk* of steps
+inside compiled code; Python only sees chunk boundaries (progress, early stop, faults,
+saving). After every step it checks the state (:mod:`flotilla.engine.monitors`).
+
+A step that turns the state non-finite is re-integrated from the last good state in
+``SUBSTEPS`` (16) RK4 sub-steps, so that leaving the funnel inside a step is reported as
+``left_funnel`` at the sub-step where it happened rather than as ``diverged``. Near the
+funnel wall the barrier z1 = atanh(e1/m) is singular and the control demand unbounded, so a
+sub-step that still turns non-finite from a state within ``BOUNDARY_MARGIN`` (2 %) of the
+wall is also ``left_funnel``.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from .. import faults as _faults
+from ..control.funnel import funnel
+from ..errors import FailureEvent
+from ..params import Params, Watch
+from ..vmath import jit
+from .layout import (AXES, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
+                     VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
+                     new_record, prepare, truncate, unpack)
+from .monitors import all_finite, check, closest_to_funnel, first_nonfinite_agent, observe
+from .step import SUBSTEPS, advance, evaluate, new_work
+
+#: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
+#: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
+BOUNDARY_MARGIN = 0.02
+
+
+@jit
+def store(rec, j, t, x, ep, ws):
+    """Save the state x at t and the signals in ws (the first stage at (t, x)) as sample j."""
+    n = ep.slot_offset.shape[1]
+    s = unpack(x, n, ep.centres.shape[0])
+    m, _ = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    rec.time[j] = t
+    rec.funnel[j] = m
+    for i in range(n):
+        for a in range(3):
+            rec.pose[j, i, a] = s.pose[i, a]
+            rec.velocity[j, i, a] = s.velocity[i, a]
+            rec.tracking_error[j, i, a] = ws.e[a, i]
+            rec.virtual_control[j, i, a] = ws.nu_c[a, i]
+            rec.control[j, i, a] = ep.mass[a] * ws.acc[a, i]
+            rec.f[j, i, a] = ws.f[a, i]
+            rec.f_estimate[j, i, a] = ws.f_hat[a, i]
+            rec.prediction_error[j, i, a] = ws.chi[a, i]
+        for a in range(2):
+            rec.vsp_position[j, i, a] = s.vsp_position[i, a]
+            rec.vsp_velocity[j, i, a] = s.vsp_velocity[i, a]
+            rec.desired_pose[j, i, a] = s.vsp_position[i, a]
+        rec.desired_pose[j, i, 2] = s.psi_d[i]
+        rec.weight_norm[j, i] = np.sqrt(np.sum(s.weights[i] ** 2))
+        for a in range(4):
+            rec.integrals[j, i, a] = s.integrals[i, a]
+
+
+@jit
+def diagnose(t, x, x_new, dt, ep, w, mon, ws):
+    """Re-integrate a step that turned the state non-finite in SUBSTEPS sub-steps; (code,
+    agent, axis, time) of what happened first."""
+    n = ep.slot_offset.shape[1]
+    h = dt / SUBSTEPS
+    xs = x.copy()
+    xn = np.empty_like(x)
+    evaluate(t, xs, ep, ws)
+    for sub in range(SUBSTEPS):
+        t0 = t + sub * h
+        t_sub = t + (sub + 1) * h
+        advance(t0, xs, xn, h, t_sub, ws.wc_sub, ep, ws)
+        code, agent, axis, _ = observe(t_sub, xn, 0.0, ep, w, mon, ws)
+        if code == DIVERGED:
+            evaluate(t0, xs, ep, ws)
+            m, _ = funnel(t0, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+            i, a, margin = closest_to_funnel(ws.e, m)
+            if margin < BOUNDARY_MARGIN:
+                return LEFT_FUNNEL, i, a, t_sub
+            return DIVERGED, agent, axis, t_sub
+        if code == LEFT_FUNNEL:
+            return code, agent, axis, t_sub
+        xs, xn = xn, xs
+    bad = first_nonfinite_agent(unpack(x_new, n, ep.centres.shape[0]))
+    return DIVERGED, max(bad, 0), -1, t + dt
+
+
+@jit
+def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
+    """Advance x from step k0 by up to n_steps RK4 steps of the closed loop.
+
+    Returns (x, steps_done, code, agent, axis, t_event, active flags (n_steps,), record).
+    Samples are saved at every step index that is a multiple of ``save_every``; after a
+    failure the last good state is appended when it is not on that grid (for ``vsp_stalled``
+    that is the stalled state itself: the run ends at it).
+    """
+    n = ep.slot_offset.shape[1]
+    n_save = 0
+    for k in range(k0 + 1, k0 + n_steps + 1):
+        if k % save_every == 0:
+            n_save += 1
+    rec = new_record(n_save + 1, n)
+    active = np.zeros(n_steps, np.bool_)
+    ws = new_work(ep, dt)
+    xa = x.copy()
+    xb = np.empty_like(x)
+    evaluate(k0 * dt, xa, ep, ws)
+    jj = 0
+    for step in range(n_steps):
+        k = k0 + step
+        t = k * dt
+        t_new = (k + 1) * dt
+        advance(t, xa, xb, dt, t_new, ws.wc, ep, ws)
+        if all_finite(xb):
+            code, agent, axis, act = check(t_new, xb, dt, ep, w, mon, ws)
+            t_event = t_new
+        else:
+            code, agent, axis, t_event = diagnose(t, xa, xb, dt, ep, w, mon, ws)
+            act = False
+        if code == VSP_STALLED:
+            # A stall is a good state at which the run ends: keep it as the last sample.
+            active[step] = act
+            store(rec, jj, t_new, xb, ep, ws)
+            return xb, step + 1, code, agent, axis, t_event, active[:step + 1], truncate(rec, jj + 1)
+        if code != OK:
+            if k % save_every != 0:
+                evaluate(k * dt, xa, ep, ws)
+                observe(k * dt, xa, 0.0, ep, w, mon, ws)
+                store(rec, jj, k * dt, xa, ep, ws)
+                jj += 1
+            return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
+        active[step] = act
+        xa, xb = xb, xa
+        if (k + 1) % save_every == 0:
+            store(rec, jj, t_new, xa, ep, ws)
+            jj += 1
+    return xa, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, truncate(rec, jj)
+
+
+@jit
+def initial_record(x, ep, w, mon):
+    """Observe and record the state at t = 0: (code, agent, axis, active, record)."""
+    n = ep.slot_offset.shape[1]
+    # Sizes and indices as run-time values: an integer literal (1, 0) in a call compiles a
+    # separate version of the callee for that literal.
+    rec = new_record(n - n + 1, n)
+    t0 = rec.time[0]
+    j0 = rec.time.shape[0] - 1
+    ws = new_work(ep, 0.01)
+    evaluate(t0, x, ep, ws)
+    code, agent, axis, act = observe(t0, x, t0, ep, w, mon, ws)
+    store(rec, j0, t0, x, ep, ws)
+    return code, agent, axis, act, rec
+
+
+@jit
+def observe_state(t, x, ep, w, mon):
+    """The loop's check of the state x at t (after a fault edited it): (code, agent, axis)."""
+    ws = new_work(ep, 0.01)
+    evaluate(t, x, ep, ws)
+    code, agent, axis, _ = observe(t, x, 0.0, ep, w, mon, ws)
+    return code, agent, axis
+
+
+@jit
+def virtual_control_at(t, x, ep):
+    """nu_c (N, 3) of eq. 49 for every agent at (t, x) (for the initial differentiator state)."""
+    ws = new_work(ep, 0.01)
+    evaluate(t, x, ep, ws)
+    return ws.nu_c.T.copy()
+
+
+def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
+    """Flat state at t = 0: psi_d = heading of the VSP velocity, nu_e = nu_c(0), nu_g = 0,
+    nu_hat = nu(0), W = 0, integrals = 0."""
+    n = p.offsets.shape[0]
+    x, s = empty_state(n, p.rbf_centres.shape[0])
+    s.pose[:] = pose
+    s.velocity[:] = velocity
+    s.vsp_position[:] = vsp_position
+    s.vsp_velocity[:] = vsp_velocity
+    s.psi_d[:] = np.arctan2(vsp_velocity[:, 1], vsp_velocity[:, 0])
+    s.nu_hat[:] = velocity
+    s.nu_e[:] = virtual_control_at(0.0, x, prepare(p))
+    return x
+
+
+def failure_event(code: int, agent: int, axis: int, t: float) -> FailureEvent:
+    kind = KIND_NAMES[code]
+    a1 = int(agent) + 1
+    if code == LEFT_FUNNEL:
+        ax = AXES[axis]
+        msg = f"agent {a1} left the performance funnel on axis {ax} at t = {t:.3f} s"
+        return FailureEvent(kind, a1, ax, float(t), msg)
+    if code == ENTERED_OBSTACLE:
+        msg = f"VSP of agent {a1} entered obstacle {int(axis) + 1} at t = {t:.3f} s"
+        return FailureEvent(kind, a1, None, float(t), msg)
+    if code == VSP_STALLED:
+        msg = f"VSP of agent {a1} stalled (speed below the stall threshold) by t = {t:.3f} s"
+        return FailureEvent(kind, a1, None, float(t), msg)
+    msg = f"state of agent {a1} became non-finite at t = {t:.3f} s"
+    return FailureEvent(kind, a1, None, float(t), msg)
+
+
+class RawRun(NamedTuple):
+    record: Record
+    monitor: Monitor
+    active_steps: np.ndarray  #: bool per state 0..n, index k at time k dt (obstacle repulsion active)
+    failure: FailureEvent | None
+    steps: int
+    wall_time_s: float
+    final_state: np.ndarray
+    final_state_integrals: np.ndarray  #: (N, 4) integrals at the last good state
+    interrupted: bool = False  #: ``stop()`` ended the run early
+    params: Params | None = None  #: the parameters at the end (faults may add obstacles)
+
+
+def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
+              save_interval: float, progress: Callable[[float, float], None] | None = None,
+              chunk_steps: int = 2000, *, faults=(),
+              stop: Callable[[], bool] | None = None) -> RawRun:
+    """Run the compiled loop chunk by chunk from x0 for ``duration`` seconds.
+
+    ``progress(t, T)`` is called at every chunk boundary. ``faults`` (:mod:`flotilla.faults`)
+    are applied at their steps, between chunks. ``stop()``, when given, is asked at every
+    chunk boundary; True ends the run there with ``interrupted`` set (everything so far is
+    kept).
+    """
+    start = _time.perf_counter()
+    ep = prepare(p)
+    n_total = int(round(duration / dt))
+    save_every = max(1, int(round(save_interval / dt)))
+    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
+    code, agent, axis, act0, rec0 = initial_record(x0, ep, w, mon)
+    records = [rec0]
+    actives = [np.array([act0])]
+    failure = None
+    x = x0
+    k = 0
+    if code != OK:
+        failure = failure_event(code, agent, axis, 0.0)
+    pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])
+    interrupted = False
+    while failure is None and k < n_total:
+        if stop is not None and stop():
+            interrupted = True
+            break
+        if pending and pending[0][0] == k:  # a fault, then the loop's check of the new state
+            x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
+            ep = prepare(p)  # a fault may change the parameters
+            code, agent, axis = observe_state(k * dt, x, ep, w, mon)
+            if code != OK:
+                failure = failure_event(code, agent, axis, k * dt)
+            continue
+        n = min(chunk_steps, n_total - k, pending[0][0] - k if pending else n_total)
+        x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, ep, w,
+                                                               mon)
+        records.append(rec)
+        actives.append(act)
+        k += done
+        if progress is not None:
+            progress(k * dt, n_total * dt)
+        if code != OK:
+            failure = failure_event(code, agent, axis, t_ev)
+    active = np.concatenate(actives)
+    integrals = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]).integrals.copy()
+    return RawRun(concat_records(records), mon, active, failure, k, _time.perf_counter() - start,
+                  x, integrals, interrupted, p)
+
+
+__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "failure_event",
+           "RawRun", "BOUNDARY_MARGIN"]

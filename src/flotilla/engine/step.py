@@ -1,0 +1,262 @@
+"""One RK4 step of the whole closed loop, composed from the equation modules.
+
+The step (:func:`advance`) is the classic RK4 step of the joint state, taken block by block
+(:mod:`flotilla.integrate`):
+
+1. **VSPs first.** The planner (eqs. 42-47) does not depend on the vehicles, so the four
+   stages of every VSP are computed first (:func:`vsp_stage`), then the first stage of the
+   next step, which the vehicles' stages do not need.
+2. **Vehicles.** Each stage (:func:`vehicle_stage`) evaluates, for all agents at once, the
+   funnel (eqs. 18, 22, 48), the virtual control (eq. 49), the Levant differentiator (eq. 51),
+   the RBF features (eq. 7), the network output (eq. 54 in closed form), the control law
+   (eq. 50), the plant (eq. 41), the SPEM (eqs. 52-53) and the running performance indexes.
+3. **Weights** are written once per step by the closed form of eq. 54
+   (:func:`flotilla.learning.composite.weight_update`).
+
+All stage arrays are (axis, agent): the loops over agents vectorise. After a step the work
+buffers hold the first stage of the next step, whose outputs (tracking error, control, ...)
+the monitors and the record read (:mod:`flotilla.engine.monitors`, :mod:`flotilla.engine.loop`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..control.backstepping import control_law, virtual_control
+from ..control.differentiator import levant
+from ..control.funnel import funnel, tracking_error, transformed_error
+from ..formation.cells import Cells, new_cells
+from ..formation.virtual_structure import vsp_input
+from ..integrate import RK4_NODES, rk4_combine, rk4_stage
+from ..learning.composite import (feature_dots, learning_signal, network_output,
+                                  prediction_error, spem, weight_coefficients, weight_rate,
+                                  weight_update)
+from ..learning.rbf import axis_gaussians, features, tensor_features
+from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
+from ..vmath import cos_sin, jit
+from .layout import (NV, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps,
+                     unpack)
+
+#: Sub-steps of a step re-integrated after it turned the state non-finite (engine.loop).
+SUBSTEPS = 16
+
+
+class Work(NamedTuple):
+    """Buffers of one chunk: stage index first where there are four RK4 stages, then
+    (row, agent). Allocated once per chunk; nothing is allocated in the step loop."""
+
+    vs: np.ndarray  #: (4, 5, N) VSP stage values [q_x, q_y, psi_d, p_x, p_y]: rows 0-2 = eta_d
+    dv: np.ndarray  #: (4, 5, N) their derivatives [p_x, p_y, psi_d_dot, tau_x, tau_y]: 0-2 = eta_d_dot
+    rep: np.ndarray  #: (2, N) agent repulsion s_i
+    y: np.ndarray  #: (NV, N) vehicle block at the start of the step (engine.layout rows)
+    ys: np.ndarray  #: (NV, N) vehicle block at a stage
+    kk: np.ndarray  #: (4, NV, N) its derivatives
+    cos: np.ndarray  #: (N,) cos psi
+    sin: np.ndarray  #: (N,) sin psi
+    e: np.ndarray  #: (3, N) e1
+    z: np.ndarray  #: (3, N) z1
+    h_inv: np.ndarray  #: (3, N) 1/h
+    nu_c: np.ndarray  #: (3, N)
+    e2: np.ndarray  #: (3, N)
+    acc: np.ndarray  #: (3, N) M^-1 mu
+    f: np.ndarray  #: (3, N) f(nu)
+    f_hat: np.ndarray  #: (3, N) W^T phi
+    chi: np.ndarray  #: (3, N)
+    gu: np.ndarray  #: (4, n_u, N) per-axis Gaussians of each stage (separable RBF)
+    gv: np.ndarray
+    gr: np.ndarray
+    phi: np.ndarray  #: (4, N, P) features of each stage
+    dots: np.ndarray  #: (4, N) phi_r . phi_s
+    gvr: np.ndarray  #: (n_v n_r,) scratch of the separable features
+    g: np.ndarray  #: (4, 3, N) learning signal of each stage
+    cells: Cells
+    wc: np.ndarray  #: (25,) weight_coefficients(dt)
+    wc_sub: np.ndarray  #: (25,) weight_coefficients(dt / SUBSTEPS)
+
+
+@jit
+def new_work(ep, dt):
+    n = ep.slot_offset.shape[1]
+    n_p = ep.centres.shape[0]
+    z3 = np.zeros((3, n))
+    leak = ep.lam * ep.k4
+    return Work(np.zeros((4, 5, n)), np.zeros((4, 5, n)), np.zeros((2, n)), np.zeros((NV, n)),
+                np.zeros((NV, n)), np.zeros((4, NV, n)), np.zeros(n), np.zeros(n), z3.copy(),
+                z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(),
+                z3.copy(), np.zeros((4, ep.axis_u.shape[0], n)),
+                np.zeros((4, ep.axis_v.shape[0], n)), np.zeros((4, ep.axis_r.shape[0], n)),
+                np.zeros((4, n, n_p)), np.zeros((4, n)),
+                np.zeros(ep.axis_v.shape[0] * ep.axis_r.shape[0]), np.zeros((4, 3, n)), new_cells(n),
+                weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak))
+
+
+@jit
+def vsp_stage(s, t, ep, ws):
+    """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
+    v = ws.vs[s]
+    d = ws.dv[s]
+    vsp_input(t, v[0:2], v[3:5], ep.slot_offset, ep.ref_position, ep.ref_velocity,
+              ep.obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy, ep.saddle_gain,
+              ep.cos_saddle, ep.use_cells, ws.rep, ws.cells, d[3:5], d[2])
+    for a in range(2):
+        for i in range(v.shape[1]):
+            d[a, i] = v[3 + a, i]
+
+
+@jit
+def stage_features(s, nu, ep, ws):
+    """RBF features phi[s] (N, P) of eq. 7 at the stage velocities nu (3, N), and the dot
+    products with the earlier stages (learning.composite.feature_dots)."""
+    if ep.separable:
+        inv_two_j = 1.0 / (2.0 * ep.rbf_width)
+        axis_gaussians(nu[0], ep.axis_u, inv_two_j, ws.gu[s])
+        axis_gaussians(nu[1], ep.axis_v, inv_two_j, ws.gv[s])
+        axis_gaussians(nu[2], ep.axis_r, inv_two_j, ws.gr[s])
+        tensor_features(ws.gu[s], ws.gv[s], ws.gr[s], 1.0 / np.sqrt(2.0 * np.pi * ep.rbf_width),
+                        ws.gvr, ws.phi[s])
+    else:
+        features(nu, ep.centres, ep.rbf_width, ws.phi[s])
+    feature_dots(s, ws.gu, ws.gv, ws.gr, 1.0 / (2.0 * np.pi * ep.rbf_width), ep.separable,
+                 ws.phi, ws.dots)
+
+
+@jit
+def index_rates(t, e, f, f_hat, out):
+    """Integrands of the performance indexes (section 6) into ``out`` (4, N): ||e1||,
+    t ||e1||, ||e_f||, t ||e_f|| with e_f = f - W^T phi."""
+    for i in range(e.shape[1]):
+        en = np.sqrt(e[0, i] * e[0, i] + e[1, i] * e[1, i] + e[2, i] * e[2, i])
+        q0 = f[0, i] - f_hat[0, i]
+        q1 = f[1, i] - f_hat[1, i]
+        q2 = f[2, i] - f_hat[2, i]
+        efn = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        out[0, i] = en
+        out[1, i] = t * en
+        out[2, i] = efn
+        out[3, i] = t * efn
+
+
+@jit
+def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
+    """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
+    (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
+    Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws."""
+    pose = y[0:3]
+    nu = y[3:6]
+    k = ws.kk[s]
+    v = ws.vs[s]
+    cos_sin(pose[2], ws.cos, ws.sin)
+    tracking_error(pose, v[0:3], ws.e)  # eq. 18
+    transformed_error(ws.e, m, ws.z, ws.h_inv)  # eqs. 22, 48
+    virtual_control(ws.cos, ws.sin, ws.dv[s, 0:3], ws.e, ws.z, ws.h_inv, m, m_dot, ep.k1,
+                    ep.kc1, ep.kr, ws.nu_c)  # eq. 49
+    nu_f = k[6:9]  # nu_e_dot = nu_f
+    levant(y[6:9], y[9:12], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f, k[9:12])  # eq. 51
+    stage_features(s, nu, ep, ws)  # eq. 7
+    network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
+    control_law(nu, ws.nu_c, ws.f_hat, nu_f, ws.cos, ws.sin, ws.z, ws.h_inv, ep.k2, ep.kc2,
+                ep.kr, ws.e2, ws.acc)  # eq. 50
+    kinematics(nu, ws.cos, ws.sin, k[0:3])  # eq. 41
+    uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
+    dynamics(ws.f, ws.acc, k[3:6])  # eq. 41
+    prediction_error(nu, y[12:15], ws.chi)  # eq. 52
+    spem(ws.f_hat, ws.acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[12:15])  # eq. 53
+    learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
+    index_rates(t, ws.e, ws.f, ws.f_hat, k[15:19])
+
+
+@jit
+def evaluate(t, x, ep, ws):
+    """The first stage of a step from (t, x): VSP derivative dv[0], vehicle derivative kk[0]
+    and the signals at (t, x) in ws."""
+    n = ep.slot_offset.shape[1]
+    s = unpack(x, n, ep.centres.shape[0])
+    v = ws.vs[0]
+    load_vsps(s, v[0:2], v[3:5], v[2])
+    vsp_stage(0, t, ep, ws)
+    load_vehicles(s, ws.y)
+    m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    vehicle_stage(0, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
+
+
+@jit
+def advance(t, x, x_new, h, t_new, wc, ep, ws):
+    """One RK4 step of length h from (t, x), given its first stage in ws (:func:`evaluate`),
+    into x_new; then the first stage of the next step at (t_new, x_new) into ws (t_new = t + h
+    as the loop computes it, (k + 1) dt). ``wc`` = weight_coefficients(h)."""
+    n = ep.slot_offset.shape[1]
+    n_p = ep.centres.shape[0]
+    s_old = unpack(x, n, n_p)
+    s_new = unpack(x_new, n, n_p)
+    for s in range(1, 4):
+        rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
+        vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
+    rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
+    v = ws.vs[0]
+    store_vsps(v[0:2], v[3:5], v[2], s_new)
+    for s in range(1, 4):
+        rk4_stage(ws.y, ws.kk[s - 1], RK4_NODES[s] * h, ws.ys)
+        ts = t + RK4_NODES[s] * h
+        m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+        vehicle_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, ep, ws)
+    rk4_combine(ws.y, ws.kk, h, ws.y)
+    weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
+    store_vehicles(ws.y, s_new)
+    # The first stage of the next step (needs every new VSP and vehicle value).
+    vsp_stage(0, t_new, ep, ws)
+    m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    vehicle_stage(0, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
+
+
+
+
+class Outputs(NamedTuple):
+    """Signals of one evaluation of the closed loop (agents on the leading axis)."""
+
+    tau: np.ndarray  #: (N, 2) VSP input, m/s^2
+    psi_d_dot: np.ndarray  #: (N,) desired yaw rate, rad/s
+    desired_pose: np.ndarray  #: (N, 3) eta_d = [q, psi_d]
+    tracking_error: np.ndarray  #: (N, 3) e1
+    funnel: float  #: m(t), same every axis
+    nu_c: np.ndarray  #: (N, 3) virtual control
+    nu_f: np.ndarray  #: (N, 3) estimate of nu_c_dot
+    e2: np.ndarray  #: (N, 3) nu - nu_c
+    control: np.ndarray  #: (N, 3) mu, N, N, N m
+    f: np.ndarray  #: (N, 3) true f(nu)
+    f_estimate: np.ndarray  #: (N, 3) W^T phi(nu)
+    prediction_error: np.ndarray  #: (N, 3) chi = nu - nu_hat
+
+
+@jit
+def rhs(t, x, ep):
+    """The closed-loop right-hand side x_dot = F(t, x) as a flat vector (the layout of x), and
+    the signals at (t, x): the first stage of :func:`advance` with the weight law (eq. 54)
+    written as printed (:func:`flotilla.learning.composite.weight_rate`). For tests and for
+    users who integrate the closed loop with a solver of their own."""
+    n = ep.slot_offset.shape[1]
+    n_p = ep.centres.shape[0]
+    ws = new_work(ep, 0.01)
+    evaluate(t, x, ep, ws)
+    s = unpack(x, n, n_p)
+    x_dot, ds = empty_state(n, n_p)
+    k = ws.kk[0]
+    d = ws.dv[0]
+    store_vehicles(k, ds)
+    store_vsps(d[0:2], d[3:5], d[2], ds)
+    weight_rate(s.weights, ws.phi[0], ws.g[0], ep.lam, ep.k4, ds.weights)
+    m, _ = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    mu = np.empty((3, n))
+    for a in range(3):
+        for i in range(n):
+            mu[a, i] = ep.mass[a] * ws.acc[a, i]
+    eta_d = ws.vs[0, 0:3].T.copy()
+    out = Outputs(d[3:5].T.copy(), d[2].copy(), eta_d, ws.e.T.copy(), m, ws.nu_c.T.copy(),
+                  k[6:9].T.copy(), ws.e2.T.copy(), mu.T.copy(), ws.f.T.copy(), ws.f_hat.T.copy(),
+                  ws.chi.T.copy())
+    return x_dot, out
+
+
+__all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "vehicle_stage",
+           "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

@@ -1,0 +1,288 @@
+"""Bottom floor of the compiled core: jit options and scalar math that vectorises.
+
+Every compiled function of flotilla is built with :data:`jit` (``cache=True``, float64, NumPy's
+error model: a division by zero gives inf or NaN, as array arithmetic does, with no zero test
+per division). The one exception is :data:`jit_sum`, which adds reassociation to the few
+reductions (dot products over the RBF nodes) that need it to vectorise; nothing else is
+compiled with any fast-math flag.
+
+The functions below replace libm calls inside the loops over agents: a call to the C library
+stops LLVM from vectorising a loop (the pip llvmlite ships no vector math library), while
+these are straight-line arithmetic with selects, which it vectorises (lanes = agents). Each is
+accurate to a few units in the last place (tests/test_vmath.py measures it against NumPy over
+wide ranges and at the special values), and each states its identity:
+
+=================  ===============================================================================
+function           identity
+=================  ===============================================================================
+:func:`exp`        e^x = 2^k e^r, k = round(x / ln 2), r = x - k ln 2 (Cody-Waite, |r| <= ln2/2),
+                   e^r by its Taylor polynomial of degree 13 (truncation < 1e-17 relative)
+:func:`expm1`      e^x - 1 = 2^k (e^r - 1) + (2^k - 1), e^r - 1 by its Taylor polynomial
+:func:`log`        log x = e ln 2 + log m, x = 2^e m, m in [sqrt(1/2), sqrt(2)),
+                   log m = 2 atanh(s) = 2 (s + s^3/3 + ... + s^21/21), s = (m - 1)/(m + 1)
+:func:`log1p`      log(1 + y) = log u + (y - (u - 1))/u, u = fl(1 + y) (corrects the rounding of u)
+:func:`atanh`      atanh x = 0.5 log1p(2x / (1 - x))
+:func:`tanh`       tanh x = sign(x) t, t = E/(E + 2), E = expm1(2|x|) (|x| capped at 22: tanh = 1)
+:func:`sig`        sig(x)^a = sign(x) |x|^a = sign(x) exp(a log|x|), 0 at x = 0
+:func:`wrap_angle` wrap into (-pi, pi]: pi - r, r = y - 2 pi floor(y / 2 pi), y = pi - x
+:func:`cos_sin`    x = k pi/2 + r (three-part reduction), Taylor polynomials of sin r, cos r
+=================  ===============================================================================
+
+Special values follow IEEE and libm (NaN in, NaN out; exp(inf) = inf, exp(-inf) = 0,
+log(0) = -inf, log(x < 0) = NaN), except that :func:`exp` returns 0 below x = -707.7 (e^x <
+1e-307) where libm returns subnormal numbers: no quantity of the closed loop is that small and
+meaningful (the RBF uses exp only above -600, see :mod:`flotilla.learning.rbf`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+#: The one set of compile options of the compiled core.
+jit = njit(cache=True, error_model="numpy")
+#: :data:`jit` plus reassociation, for the dot products over the RBF nodes only.
+jit_sum = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+#: The scalar functions below are inlined where they are called (into the loops over agents):
+#: left to LLVM's cost model, the larger ones stay calls, and a call stops vectorisation.
+_inline = njit(cache=True, error_model="numpy", inline="always")
+
+
+@njit(cache=True, inline="always")
+def flat(a):
+    """The C-contiguous array a as one flat view: loops over axis x agent lanes."""
+    return a.reshape(a.size)
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a b + c with one rounding (IEEE fused multiply-add, the ``llvm.fma`` intrinsic): the
+    same result on every machine, one instruction where the CPU has FMA. Used for the
+    polynomial evaluations below; no fast-math flag is involved."""
+    sig_ = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig_, codegen
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The IEEE-754 bit pattern of a float64 as an int64 (a no-op in machine code)."""
+    sig_ = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig_, codegen
+
+
+@intrinsic
+def _from_bits(typingctx, n):
+    """The float64 whose bit pattern is the int64 n."""
+    sig_ = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig_, codegen
+
+
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: k * _LN2_HI is exact for |k| < 2^20
+_LN2_LO = 1.90821492927058770002e-10
+_LOG2E = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+_ROUND = 6755399441055744.0  # 1.5 * 2^52: (x + _ROUND) - _ROUND rounds x to an integer
+_EXP_HI = 709.0  # above: 2^k split in two factors (k = 1023, 1024) or inf
+_EXP_OVER = 709.782712893384  # ln(DBL_MAX)
+_EXP_UNDER = -707.7  # below: 0 (k would reach the subnormal range)
+
+
+@_inline
+def _exp_poly(r):
+    """e^r - 1 - r by Horner, |r| <= ln2/2 (Taylor terms 2..13)."""
+    p = 1.0 / 6227020800.0
+    p = fma(p, r, 1.0 / 479001600.0)
+    p = fma(p, r, 1.0 / 39916800.0)
+    p = fma(p, r, 1.0 / 3628800.0)
+    p = fma(p, r, 1.0 / 362880.0)
+    p = fma(p, r, 1.0 / 40320.0)
+    p = fma(p, r, 1.0 / 5040.0)
+    p = fma(p, r, 1.0 / 720.0)
+    p = fma(p, r, 1.0 / 120.0)
+    p = fma(p, r, 1.0 / 24.0)
+    p = fma(p, r, 1.0 / 6.0)
+    p = fma(p, r, 0.5)
+    return p * r * r
+
+
+@_inline
+def _reduce(x):
+    """(k, r) with x = k ln 2 + r, k an integer (as a float), |r| <= ln2/2 + tiny."""
+    k = (x * _LOG2E + _ROUND) - _ROUND
+    return k, (x - k * _LN2_HI) - k * _LN2_LO
+
+
+@_inline
+def exp(x):
+    """e^x (module table)."""
+    xc = min(max(x, _EXP_UNDER), _EXP_OVER)  # NaN handled by the last select
+    k, r = _reduce(xc)
+    er = 1.0 + (r + _exp_poly(r))
+    ki = np.int64(k)
+    # 2^k as 2^(k - 1) * 2, so that k = 1024 (x in (709.09, 709.78]) stays finite.
+    y = (er * _from_bits((ki + 1022) << 52)) * 2.0
+    y = y if x <= _EXP_OVER else np.inf
+    y = y if x >= _EXP_UNDER else 0.0
+    return y if x == x else x
+
+
+@_inline
+def expm1(x):
+    """e^x - 1 for 0 <= x <= 44 (module table; used by :func:`tanh`)."""
+    k, r = _reduce(x)
+    p = r + _exp_poly(r)  # e^r - 1
+    two_k = _from_bits((np.int64(k) + 1023) << 52)
+    return two_k * p + (two_k - 1.0)
+
+
+@_inline
+def log(x):
+    """Natural logarithm (module table)."""
+    tiny = x < 2.2250738585072014e-308  # subnormal (or 0, negative): rescale by 2^54
+    xs = x * 18014398509481984.0 if tiny else x
+    bits = _bits(xs)
+    e = ((bits >> 52) & 0x7FF) - (1077 if tiny else 1023)
+    m = _from_bits((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    ef = np.float64(e + 1 if big else e)
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    p = 1.0 / 21.0
+    p = p * s2 + 1.0 / 19.0
+    p = p * s2 + 1.0 / 17.0
+    p = p * s2 + 1.0 / 15.0
+    p = p * s2 + 1.0 / 13.0
+    p = p * s2 + 1.0 / 11.0
+    p = p * s2 + 1.0 / 9.0
+    p = p * s2 + 1.0 / 7.0
+    p = p * s2 + 1.0 / 5.0
+    p = p * s2 + 1.0 / 3.0
+    two_s = 2.0 * s
+    y = ef * _LN2_HI + (two_s + (two_s * s2 * p + ef * _LN2_LO))
+    y = y if x < np.inf else x  # inf, NaN
+    y = y if x > 0.0 else (-np.inf if x == 0.0 else np.nan)
+    return y if x == x else x
+
+
+@_inline
+def log1p(y):
+    """log(1 + y) (module table)."""
+    u = 1.0 + y
+    out = log(u) + (y - (u - 1.0)) / u
+    out = out if u < np.inf else u
+    return out if u != 0.0 else -np.inf
+
+
+@_inline
+def atanh(x):
+    """atanh(x) = 0.5 log1p(2x/(1-x)): the transformed error z1 = atanh(e1/m) of eq. 48; inf
+    at 1, NaN beyond."""
+    return 0.5 * log1p(2.0 * x / (1.0 - x))
+
+
+@_inline
+def tanh(x):
+    """Hyperbolic tangent (module table)."""
+    a = abs(x)
+    a = a if not a > 22.0 else 22.0  # tanh(22) rounds to 1; NaN passes
+    big_e = expm1(2.0 * a)
+    t = big_e / (big_e + 2.0)
+    t = t if a == a else a
+    return t if x >= 0.0 else -t
+
+
+@_inline
+def sig(x, a):
+    """sig(x)^a = sign(x) |x|^a of the finite-time terms (eqs. 49, 50, 53); 0 at x = 0."""
+    r = exp(a * log(abs(x)))
+    return r if x > 0.0 else (-r if x < 0.0 else x * 0.0)
+
+
+_PIO2_1 = 1.57079632673412561417e+00  # pi/2 to 33 bits: k * _PIO2_1 exact for |k| < 2^20
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_TWO_OVER_PI = 0.6366197723675814
+#: Largest |x| of the vectorised :func:`cos_sin` (the three-part reduction stays exact).
+TRIG_MAX = 1.0e5
+
+
+@_inline
+def _sin_poly(r, r2):
+    """sin r by its Taylor polynomial to r^15, |r| <= pi/4."""
+    p = -1.0 / 1307674368000.0
+    p = fma(p, r2, 1.0 / 6227020800.0)
+    p = fma(p, r2, -1.0 / 39916800.0)
+    p = fma(p, r2, 1.0 / 362880.0)
+    p = fma(p, r2, -1.0 / 5040.0)
+    p = fma(p, r2, 1.0 / 120.0)
+    p = fma(p, r2, -1.0 / 6.0)
+    return r + r * r2 * p
+
+
+@_inline
+def _cos_poly(r2):
+    """cos r by its Taylor polynomial to r^16, |r| <= pi/4."""
+    p = 1.0 / 20922789888000.0
+    p = fma(p, r2, -1.0 / 87178291200.0)
+    p = fma(p, r2, 1.0 / 479001600.0)
+    p = fma(p, r2, -1.0 / 3628800.0)
+    p = fma(p, r2, 1.0 / 40320.0)
+    p = fma(p, r2, -1.0 / 720.0)
+    p = fma(p, r2, 1.0 / 24.0)
+    return 1.0 - 0.5 * r2 + r2 * r2 * p
+
+
+@jit
+def cos_sin(x, c, s):
+    """c = cos x, s = sin x for the array x (the headings psi of eq. 41). While every |x| <=
+    TRIG_MAX: x = k pi/2 + r (three-part Cody-Waite reduction, |r| <= pi/4), the Taylor
+    polynomials of sin r and cos r (to r^15, r^16; truncation < 1e-16 relative) and the
+    quadrant k mod 4 by selects, in a loop that vectorises; otherwise (or with a NaN) libm."""
+    n = x.shape[0]
+    ok = True
+    for i in range(n):
+        ok = ok and abs(x[i]) <= TRIG_MAX
+    if not ok:
+        for i in range(n):
+            c[i] = np.cos(x[i])
+            s[i] = np.sin(x[i])
+        return
+    for i in range(n):
+        xi = x[i]
+        k = (xi * _TWO_OVER_PI + _ROUND) - _ROUND
+        r = ((xi - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+        r2 = r * r
+        sr = _sin_poly(r, r2)
+        cr = _cos_poly(r2)
+        q = np.int64(k) & 3
+        swap = (q & 1) == 1
+        sv = cr if swap else sr
+        cv = sr if swap else cr
+        s[i] = -sv if q >= 2 else sv
+        c[i] = -cv if (q == 1 or q == 2) else cv
+
+
+@_inline
+def wrap_angle(x):
+    """Wrap an angle into (-pi, pi] (the heading error of eq. 18; docs/reading.md)."""
+    y = np.pi - x
+    return np.pi - (y - 2.0 * np.pi * np.floor(y / (2.0 * np.pi)))
+
+
+__all__ = ["jit", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
+           "wrap_angle", "cos_sin", "flat"]

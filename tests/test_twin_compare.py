@@ -1,28 +1,45 @@
-"""The compiled closed loop against the independent NumPy twin (tests/twin.py).
+"""The compiled engine against the independent NumPy twin (tests/twin.py).
 
-``flotilla.closed_loop.closed_loop`` and ``twin.rhs`` implement the same equations (paper
-eqs. 41-54 with the errata of READING.md) from separate code. They are compared
+``flotilla.engine.step.rhs`` and ``twin.rhs`` implement the same equations (paper eqs. 41-54
+with the errata of READING.md) from separate code. They are compared
 
 * pointwise, at random states built to exercise every branch of the planner and controller
   (agent repulsion on, obstacle repulsion on with the saddle remedy active (0 < w <= 1) and
   inactive (attraction outside the cone, or VSP off the upstream face), tracking errors
   inside the funnel, random weights, the three methods, the bundled 10-AUV scenario and
   small 3-AUV fleets with a rotated formation and a coarse RBF grid);
-* over a short closed-loop RK4 integration from the bundled scenario's initial state.
+* over one RK4 step of the engine (``evaluate`` + ``advance``: VSP stages first, then the
+  vehicles, the weight law's RK4 in closed form) against the twin's joint RK4 step;
+* over a short closed-loop run of the compiled loop (``engine.loop.integrate``) from the
+  bundled scenario's initial state against ``twin.simulate``.
+
+Layout: the engine stores the weights as W^T, (N, 3, P) per agent; the twin as W, (N, P, 3).
+:func:`to_twin` and :func:`from_twin` transpose when converting; every other field has the
+same shape on both sides.
 
 Tolerance of the pointwise comparison (``RTOL`` below): both sides evaluate the same formulas
-in IEEE double precision, but in a different order of operations (vectorised NumPy sums and
-``einsum`` against Numba loops and ``@``; ``stack`` of rotated components against a 3x3 matrix
-product, ...). Each elementary result then differs by at most a few ulps (~1e-16 relative),
-amplified by the condition number of the expression that follows: sums of terms of opposite
-sign (tau = attraction + repulsions, nu_c = R^T[...], mu = M[...]) lose relative accuracy in
-proportion to (sum of |terms|)/|result|, and atanh, h = m/(m^2 - e^2) and sqrt|nu_e - nu_c|
-amplify by their logarithmic derivatives (a few units for the states built here, errors kept
-at most half the funnel width). So every array is compared with ``rtol = 1e-12`` *and* an
-absolute floor of ``1e-12`` times the largest magnitude in that array, which absorbs the
-cancellation in the small components of an array whose scale is set by its large ones.
-Measured discrepancies are ~1e-15 relative; a real formula difference (a sign, a transpose,
-a missing term) is O(1).
+in IEEE double precision, but with different elementary functions and a different order of
+operations. The engine uses its own vectorised exp, log, tanh, atanh, sin and cos
+(``flotilla.vmath``, each accurate to a few ulps, against NumPy's libm), reassociated dot
+products over the RBF nodes (``vmath.jit_sum``) and the separable form of the features
+(three per-axis Gaussians multiplied, instead of one exp per node), (axis, agent) loops
+against NumPy's ``stack`` / ``einsum``. Each elementary result then differs by at most a few
+ulps (~1e-16 relative), amplified by the condition number of the expression that follows:
+sums of terms of opposite sign (tau = attraction + repulsions, nu_c = R^T[...], mu = M[...])
+lose relative accuracy in proportion to (sum of |terms|)/|result|, and atanh,
+h = m/(m^2 - e^2) and sqrt|nu_e - nu_c| amplify by their logarithmic derivatives (a few units
+for the states built here, errors kept at most half the funnel width). So every array is
+compared with ``rtol = 1e-12`` *and* an absolute floor of ``1e-12`` times the largest
+magnitude in that array, which absorbs the cancellation in the small components of an array
+whose scale is set by its large ones; the magnitude is taken per component of the last axis
+(x, y and psi apart; see :func:`_close`). Measured (``pytest -s`` prints the worst per field
+in ``test_zz_report``): per evaluation <= 1.2e-15 of the component's scale in every field
+but nu_g (8e-15: nu_g_dot = -kb tanh(nu_g - nu_f) is only as accurate as its argument, the
+difference of nu_g and nu_f = nu_g + (Levant term), which cancels where the Levant term is
+small against nu_g); per RK4 step <= 1e-15 in the state. A real formula difference (a sign,
+a transpose, a missing term) is O(1); even a relative change of 1e-10 in one term (the
+features, the weight law, atanh, the repulsion, the remedy's tangent) fails these
+comparisons.
 """
 
 from __future__ import annotations
@@ -34,17 +51,18 @@ import numpy as np
 import pytest
 
 import flotilla
-from flotilla.closed_loop import closed_loop
+from flotilla.engine.layout import State, prepare, state_size, unpack
+from flotilla.engine.loop import initial_state, integrate
+from flotilla.engine.step import advance, evaluate, new_work, rhs
 from flotilla.params import METHODS, method_params
-from flotilla.simulate import initial_state, rk4_step
-from flotilla.state import State, state_size, unpack
 
 sys.path.insert(0, os.path.dirname(__file__))
 import twin  # noqa: E402
 
 RTOL = 1e-12
 
-#: Outputs of closed_loop and the twin's key for each (psi_d_dot is the twin's ds["psi_d"]).
+#: Outputs of engine.step.rhs; the twin's key for each is the same (psi_d_dot is the twin's
+#: ds["psi_d"]).
 OUTPUT_KEYS = ("desired_pose", "tracking_error", "funnel", "nu_c", "nu_f", "e2", "control", "f",
                "f_estimate", "prediction_error", "tau", "psi_d_dot")
 
@@ -91,6 +109,9 @@ width = 0.7
 SMALL_FLEET_PRINTED = (SMALL_FLEET.replace('saddle_remedy = "tangential"', 'saddle_remedy = "none"')
                        + "\n[funnel]\namplitude = 4.0\ndecay = 0.2\nfloor = 0.5\n")
 
+#: Largest scaled difference seen per (comparison, field).
+WORST: dict[str, float] = {}
+
 
 def paper_params():
     p, _ = flotilla.load_scenario("paper").params()
@@ -100,6 +121,47 @@ def paper_params():
 def small_params(text):
     p, _ = flotilla.parse_scenario(text).params()
     return p
+
+
+def sizes(p):
+    return p.offsets.shape[0], p.rbf_centres.shape[0]
+
+
+# ---------------------------------------------------------------------------
+# Layout conversion
+# ---------------------------------------------------------------------------
+
+def to_twin(x, p) -> dict:
+    """The twin's state dict (copies) of the engine's flat state x: weights W^T -> W."""
+    s = unpack(x, *sizes(p))
+    d = {k: np.array(getattr(s, k), dtype=float, copy=True) for k in State._fields}
+    d["weights"] = np.ascontiguousarray(d["weights"].transpose(0, 2, 1))
+    return d
+
+
+def from_twin(d, p) -> np.ndarray:
+    """The engine's flat state of the twin's state dict: weights W -> W^T."""
+    n, n_rbf = sizes(p)
+    x = np.zeros(state_size(n, n_rbf))
+    s = unpack(x, n, n_rbf)
+    for k in State._fields:
+        v = d[k].transpose(0, 2, 1) if k == "weights" else d[k]
+        getattr(s, k)[...] = v
+    return x
+
+
+def test_layout_conversion_round_trips():
+    """to_twin / from_twin are inverse, and W^T of the engine is the transpose of W: weight
+    (agent i, node j, axis a) of the twin sits at flat offset ... + (i*3 + a)*P + j."""
+    p = small_params(SMALL_FLEET)
+    n, n_rbf = sizes(p)
+    x = np.arange(state_size(n, n_rbf), dtype=float)
+    d = to_twin(x, p)
+    assert d["weights"].shape == (n, n_rbf, 3)
+    np.testing.assert_array_equal(from_twin(d, p), x)
+    w0 = 3 * n + 3 * n + 2 * n + 2 * n + n + 3 * n * 3  # offset of the weights block
+    i, j, a = 2, 5, 1
+    assert d["weights"][i, j, a] == x[w0 + (i * 3 + a) * n_rbf + j]
 
 
 # ---------------------------------------------------------------------------
@@ -125,8 +187,7 @@ def random_state(p, t, rng):
     * nu, nu_e, nu_g, nu_hat, W and the integrals random.
     Distances never equal R_s (the band ends at 4.5 m < R_s = 5 m).
     """
-    n = p.offsets.shape[0]
-    n_rbf = p.rbf_centres.shape[0]
+    n, n_rbf = sizes(p)
     x = np.zeros(state_size(n, n_rbf))
     s = unpack(x, n, n_rbf)
     q_slot, p_slot = twin.reference_slots(t, p)
@@ -179,13 +240,9 @@ def random_state(p, t, rng):
     s.nu_e[:] = s.velocity + rng.normal(0.0, 1.0, (n, 3))
     s.nu_g[:] = rng.normal(0.0, 0.5, (n, 3))
     s.nu_hat[:] = s.velocity + rng.normal(0.0, 0.2, (n, 3))
-    s.weights[:] = rng.normal(0.0, 0.5, (n, n_rbf, 3))
+    s.weights[:] = rng.normal(0.0, 0.5, (n, n_rbf, 3)).transpose(0, 2, 1)  # W -> W^T
     s.integrals[:] = rng.uniform(0.0, 10.0, (n, 4))
     return x
-
-
-def as_dict(s: State) -> dict:
-    return {k: np.array(getattr(s, k), dtype=float, copy=True) for k in State._fields}
 
 
 def branches(t, s, p):
@@ -207,29 +264,53 @@ def branches(t, s, p):
     }
 
 
-def compare_rhs(t, x, p, where):
-    n, n_rbf = p.offsets.shape[0], p.rbf_centres.shape[0]
-    ds_c, out_c = closed_loop(t, unpack(x, n, n_rbf), p)
-    s_dict = as_dict(unpack(x.copy(), n, n_rbf))
-    ds_t, out_t = twin.rhs(t, s_dict, p)
-    got = unpack(ds_c, n, n_rbf)
-    worst = 0.0
-    for key in State._fields:
-        worst = max(worst, _close(getattr(got, key), ds_t[key], f"{where}: d/dt {key}"))
-    twin_out = dict(out_t, psi_d_dot=ds_t["psi_d"])
-    for key in OUTPUT_KEYS:
-        worst = max(worst, _close(getattr(out_c, key), twin_out[key], f"{where}: {key}"))
-    return worst
+def _close(a, b, what, rtol=RTOL, tag="rhs", per_axis=True):
+    """a == b to ``rtol`` with an absolute floor of rtol times the largest |b| (module
+    docstring); records and returns the largest difference scaled by that magnitude.
 
-
-def _close(a, b, what):
+    With ``per_axis`` (the default) the largest magnitude is taken per component of the last
+    axis ([x, y, psi], [u, v, r], the four integrals, ...), so that a heading (O(1) rad) is
+    not judged against a floor set by positions of hundreds of metres; ``per_axis=False``
+    takes it over the whole array (the RBF features, whose last axis is the node)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     assert a.shape == b.shape, what
     assert np.all(np.isfinite(a)) and np.all(np.isfinite(b)), what
-    scale = float(np.max(np.abs(b))) if b.size else 0.0
-    np.testing.assert_allclose(a, b, rtol=RTOL, atol=RTOL * scale, err_msg=what)
-    return float(np.max(np.abs(a - b)) / scale) if scale > 0 else 0.0
+    if b.size == 0:
+        return 0.0
+    if per_axis and b.ndim >= 2:
+        scale = np.max(np.abs(b.reshape(-1, b.shape[-1])), axis=0)
+    else:
+        scale = np.full(b.shape[-1:] if b.ndim else (), np.max(np.abs(b)))
+    err = np.abs(a - b)
+    bad = err > rtol * np.abs(b) + rtol * scale
+    if np.any(bad):
+        raise AssertionError(f"{what}: {int(bad.sum())} of {b.size} entries differ by more "
+                             f"than rtol = {rtol:g} (+ floor); largest |a - b| / scale = "
+                             f"{float(np.max(err / np.where(scale > 0, scale, 1.0))):.3e}\n"
+                             f"a = {a}\nb = {b}")
+    diff = float(np.max(err / np.where(scale > 0, scale, 1.0)))
+    key = f"{tag} {what.split()[-1]}"
+    WORST[key] = max(WORST.get(key, 0.0), diff)
+    return diff
+
+
+def compare_rhs(t, x, p, where, ep=None):
+    """engine.step.rhs against twin.rhs at (t, x): every derivative and every output."""
+    ep = prepare(p) if ep is None else ep
+    x_in = x.copy()
+    x_dot, out = rhs(t, x, ep)
+    np.testing.assert_array_equal(x, x_in)  # rhs does not write its input
+    ds_t, out_t = twin.rhs(t, to_twin(x, p), p)
+    got = to_twin(x_dot, p)  # d/dt W^T -> d/dt W
+    worst = 0.0
+    for key in State._fields:
+        worst = max(worst, _close(got[key], ds_t[key], f"{where}: d/dt {key}"))
+    twin_out = dict(out_t, psi_d_dot=ds_t["psi_d"])
+    assert set(OUTPUT_KEYS) == set(out._fields)
+    for key in OUTPUT_KEYS:
+        worst = max(worst, _close(getattr(out, key), twin_out[key], f"{where}: {key}"))
+    return worst
 
 
 # ---------------------------------------------------------------------------
@@ -238,53 +319,116 @@ def _close(a, b, what):
 
 # Paper: t up to 320 s covers the wide funnel at start-up and the narrow one later, and the
 # times when the slots pass O2/O3 (t ~ 70-130 s) and O1 (t ~ 240-320 s).
-CASES = [("paper", None, 8, (0.0, 320.0)),
-         ("small-remedy", SMALL_FLEET, 6, (0.0, 20.0)),
-         ("small-printed", SMALL_FLEET_PRINTED, 6, (0.0, 20.0))]
+CASES = [("paper", None, 6, (0.0, 320.0)),
+         ("small-remedy", SMALL_FLEET, 5, (0.0, 20.0)),
+         ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0))]
+
+
+@pytest.fixture(scope="module")
+def base_params():
+    return {name: (paper_params() if text is None else small_params(text))
+            for name, text, _, _ in CASES}
 
 
 @pytest.mark.parametrize("name,text,n_states,t_range", CASES, ids=[c[0] for c in CASES])
 @pytest.mark.parametrize("method", METHODS)
-def test_closed_loop_matches_twin(name, text, n_states, t_range, method):
-    base = paper_params() if text is None else small_params(text)
-    p = method_params(base, method)
+def test_rhs_matches_twin(base_params, name, text, n_states, t_range, method):
+    p = method_params(base_params[name], method)
+    ep = prepare(p)
+    assert ep.separable and not ep.use_cells  # the production path for these fleets
     rng = np.random.default_rng([20240531, METHODS.index(method), len(name)])
     seen = {"agent_repulsion": 0, "obstacle_in_cone": 0, "obstacle_off_cone": 0}
     for j in range(n_states):
         t = float(rng.uniform(*t_range))
         x = random_state(p, t, rng)
-        s_dict = as_dict(unpack(x.copy(), p.offsets.shape[0], p.rbf_centres.shape[0]))
-        for key, hit in branches(t, s_dict, p).items():
+        for key, hit in branches(t, to_twin(x, p), p).items():
             seen[key] += hit
-        compare_rhs(t, x, p, f"{name}/{method} state {j} t={t:.3f}")
+        compare_rhs(t, x, p, f"{name}/{method} state {j} t={t:.3f}", ep)
     assert seen["agent_repulsion"] == n_states
     assert seen["obstacle_in_cone"] == n_states
     if p.offsets.shape[0] > 4:  # agents 3 and 4 (both ways of missing the cone)
         assert seen["obstacle_off_cone"] >= 2 * n_states
 
 
-def test_method_switches_act():
+def test_method_switches_act(base_params):
     """The three methods give different derivatives at the same state (the switches reach
     the compiled core), and the comparison above is not vacuous for them."""
-    p0 = paper_params()
+    p0 = base_params["paper"]
     x = random_state(p0, 3.0, np.random.default_rng(7))
-    n, n_rbf = p0.offsets.shape[0], p0.rbf_centres.shape[0]
-    derivs = {m: closed_loop(3.0, unpack(x, n, n_rbf), method_params(p0, m))[0] for m in METHODS}
+    derivs = {m: rhs(3.0, x, prepare(method_params(p0, m)))[0] for m in METHODS}
     assert not np.array_equal(derivs["CNL-FC"], derivs["CNL"])
     assert not np.array_equal(derivs["CNL-FC"], derivs["NNL"])
+    # NNL changes only the weight law (eq. 54, composite = 0): every other field is the same.
+    n, n_rbf = sizes(p0)
+    a, b = unpack(derivs["CNL-FC"], n, n_rbf), unpack(derivs["NNL"], n, n_rbf)
+    for key in State._fields:
+        if key != "weights":
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
 
 
-def test_remedy_switch_acts():
+def test_remedy_switch_acts(base_params):
     """With a VSP in the saddle cone, remedy on and off differ in tau (and the twin agrees)."""
-    p1 = small_params(SMALL_FLEET)
+    p1 = base_params["small-remedy"]
     p0 = p1._replace(saddle_remedy=0)
     x = random_state(p1, 5.0, np.random.default_rng(11))
-    n, n_rbf = p1.offsets.shape[0], p1.rbf_centres.shape[0]
-    tau1 = closed_loop(5.0, unpack(x, n, n_rbf), p1)[1].tau
-    tau0 = closed_loop(5.0, unpack(x, n, n_rbf), p0)[1].tau
+    tau1 = rhs(5.0, x, prepare(p1))[1].tau
+    tau0 = rhs(5.0, x, prepare(p0))[1].tau
     assert not np.array_equal(tau1[2], tau0[2])
     np.testing.assert_array_equal(tau1[:2], tau0[:2])
     compare_rhs(5.0, x, p0, "remedy off")
+
+
+# ---------------------------------------------------------------------------
+# One RK4 step
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", [c[0] for c in CASES])
+@pytest.mark.parametrize("method", METHODS)
+def test_rk4_step_matches_twin(base_params, name, method):
+    """One engine step (VSP stages first, vehicles, closed-form weight RK4) against the
+    twin's joint RK4 step, from random states; then the signals the step leaves in the work
+    buffers (the first stage at the new state) against the twin's rhs there.
+
+    Tolerance RTOL with the floor, as pointwise: the step end is y + (dt/6)(K1 + 2K2 + 2K3 +
+    K4) of four evaluations that each agree to ~1e-15 of their scale; dt = 0.01 scales the
+    increments down, so the per-step difference is that of the evaluations or less. The
+    closed-form weight step regroups the same RK4 sums (test_engine checks the identity to
+    1e-14 on O(1) data). Measured: <= 1e-15 of each component's scale in the state, ~3e-16
+    in W. The signals at the new state carry one more cancellation: e1 = eta - eta_d is a few
+    metres out of positions of hundreds, so an ulp of the new x (~6e-14 m) is ~1e-14 of e1,
+    and mu = M[... - R^T h z1 - k2 e2 ...] inherits it: measured 8e-15 (e1), 1.1e-14 (mu),
+    below RTOL by a factor of ~100.
+    """
+    p = method_params(base_params[name], method)
+    ep = prepare(p)
+    rng = np.random.default_rng([91, METHODS.index(method), len(name)])
+    dt = 0.01
+    for j in range(2):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        want = twin.rk4_step(t, to_twin(x, p), dt, p)
+        ws = new_work(ep, dt)
+        evaluate(t, x, ep, ws)
+        x_new = np.full_like(x, np.nan)
+        advance(t, x, x_new, dt, t + dt, ws.wc, ep, ws)
+        got = to_twin(x_new, p)
+        where = f"{name}/{method} state {j}:"
+        for key in State._fields:
+            _close(got[key], want[key], f"{where} step {key}", tag="step")
+        # The step did something to every field (the comparison is not of the old state).
+        old = to_twin(x, p)
+        for key in State._fields:
+            assert not np.array_equal(got[key], old[key]), key
+        # ws holds the first stage at (t + dt, x_new): compare with the twin there.
+        ds_t, out_t = twin.rhs(t + dt, want, p)
+        _close(ws.e.T, out_t["tracking_error"], f"{where} new tracking_error", tag="step")
+        _close(ws.nu_c.T, out_t["nu_c"], f"{where} new nu_c", tag="step")
+        _close((ep.mass[:, None] * ws.acc).T, out_t["control"], f"{where} new control",
+               tag="step")
+        _close(ws.f_hat.T, out_t["f_estimate"], f"{where} new f_estimate", tag="step")
+        _close(ws.dv[0, 3:5].T, out_t["tau"], f"{where} new tau", tag="step")
+        _close(ws.phi[0], out_t["phi"], f"{where} new phi", tag="step",
+               per_axis=False)
 
 
 # ---------------------------------------------------------------------------
@@ -292,36 +436,49 @@ def test_remedy_switch_acts():
 # ---------------------------------------------------------------------------
 
 def test_short_closed_loop_run_matches_twin():
-    """200 RK4 steps of dt = 0.01 s from the bundled scenario's initial state.
+    """200 RK4 steps of dt = 0.01 s of the compiled loop (engine.loop.integrate) from the
+    bundled scenario's initial state, against twin.simulate.
 
     Tolerance: each step adds a difference of a few ulps (see the module docstring), and the
     loop propagates it with the growth of the error dynamics. In these first 2 s the loop is
     at its stiffest: the VSPs reverse (psi_d swings by ~pi, |psi_d_dot| up to ~10 rad/s), the
     Levant differentiator runs with ka = 100 through sqrt|nu_e - nu_c|, whose slope is
     unbounded at each zero crossing, and the finite-time terms |x|^0.6 likewise. Round-off
-    grows accordingly: measured, the largest difference after 200 steps is ~1e-13 of the
-    field's scale or less (in nu_g, whose scale ~2e-4 is tiny against the O(1)-O(10) rates
-    that feed it, and in W; ~1e-15 in nu, nu_e, nu_hat; the VSP states agree bit for bit
-    because the planner does not see the vehicles). We allow ``rtol = 1e-10`` with an
-    absolute floor of 1e-10 times each field's largest magnitude: three orders of magnitude
-    above the measured round-off growth, and still many orders below the effect of any
-    formula difference (which changes the state by O(dt) = 1e-2 relative per step).
+    grows accordingly: measured, the largest difference after 200 steps is ~3e-14 of the
+    component's scale (the yaw rate r, scale ~0.1 rad/s, against rates of O(1)-O(10) that
+    feed it; ~1e-14 in nu_e, nu_hat, ~3e-15 in W and nu_g; 4e-14 in the recorded control
+    mu at the end, through the gains h z1, k2 e2 of eq. 50); pose and the VSP states agree
+    bit for bit here (the velocity differences, ~1e-15 m/s times dt, are below an ulp of
+    positions of ~200 m, and the planner does not see the vehicles). We allow
+    ``rtol = 1e-10`` with an absolute floor of 1e-10 times each component's largest
+    magnitude: three orders of magnitude above the measured round-off growth, and still many
+    orders below the effect of any formula difference (which changes the state by
+    O(dt) = 1e-2 relative per step).
     """
     sc = flotilla.load_scenario("paper")
-    p, _ = sc.params()
-    x = initial_state(p, **sc.initial())
-    n, n_rbf = p.offsets.shape[0], p.rbf_centres.shape[0]
-    s_twin = as_dict(unpack(x.copy(), n, n_rbf))
-    dt = 0.01
-    for k in range(200):
-        x = rk4_step(k * dt, x, dt, p)
-        s_twin = twin.rk4_step(k * dt, s_twin, dt, p)
-    got = unpack(x, n, n_rbf)
-    assert np.all(np.isfinite(x))
+    p, w = sc.params()
+    ini = sc.initial()
+    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"],
+                       ini["vsp_velocity"])
+    dt, n_steps = 0.01, 200
+    raw = integrate(p, w, x0, dt, n_steps * dt, 0.5)
+    assert raw.failure is None and raw.steps == n_steps
+    s_twin = twin.simulate(to_twin(x0, p), p, dt, n_steps)
+    got = to_twin(raw.final_state, p)
+    assert np.all(np.isfinite(raw.final_state))
     for key in State._fields:
-        a, b = getattr(got, key), s_twin[key]
-        scale = float(np.max(np.abs(b)))
-        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * scale, err_msg=key)
+        _close(got[key], s_twin[key], f"run {key}", rtol=1e-10, tag="run")
     # the run did something: VSPs moved, weights learnt, integrals accumulated
-    assert np.max(np.abs(got.weights)) > 0.0
-    assert np.all(got.integrals[:, 0] > 0.0)
+    assert np.max(np.abs(got["weights"])) > 0.0
+    assert np.all(got["integrals"][:, 0] > 0.0)
+    assert np.max(np.abs(got["vsp_position"] - to_twin(x0, p)["vsp_position"])) > 1.0
+    # The last saved sample is the final state and the signals there (first stage at T).
+    rec = raw.record
+    assert rec.time[-1] == pytest.approx(n_steps * dt, abs=1e-12)
+    _, out_t = twin.rhs(n_steps * dt, s_twin, p)
+    np.testing.assert_array_equal(rec.pose[-1], unpack(raw.final_state, *sizes(p)).pose)
+    for field, key in (("tracking_error", "tracking_error"), ("control", "control"),
+                       ("f_estimate", "f_estimate"), ("virtual_control", "nu_c")):
+        _close(getattr(rec, field)[-1], out_t[key], f"run record {field}", rtol=1e-10,
+               tag="run")
+

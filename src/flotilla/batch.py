@@ -390,7 +390,6 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     ``status = "failed"``), the others go on.
     """
     from . import __version__
-    from .metrics import compute
 
     start = _time.perf_counter()
     scs, seeds = _scenarios(scenarios, seeds, method)
@@ -402,94 +401,129 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     dt = _common(scs, "simulation.dt")
     duration = _common(scs, "simulation.duration")
     _common(scs, "simulation.save_interval")
-    sources = [s.source for s in scs]
     pws = [s.params() for s in scs]
+    inis = [s.initial() for s in scs]
+    bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record)
+    used, interrupted = _run_batch(bs, dt, chunk_steps, threads, progress, stop)
+    wall = _time.perf_counter() - start
+    metrics, failures = _batch_metrics(bs, scs, pws, seeds, dt, wall, interrupted, __version__)
+    info = {"flotilla_version": __version__, "threads": used, "wall_time_s": wall,
+            "duration": float(duration), "dt": float(dt), "n_agents": scs[0].n_agents,
+            "record": bool(record),
+            "save_interval": float(scs[0]["simulation"]["save_interval"]) if record else None}
+    ds = to_batch_dataset(bs.rec, bs.n_saved, scs, seeds, metrics, inis, bs.save_every, dt,
+                          __version__)
+    records = ([Record(*[f[b, :bs.n_saved[b]] for f in bs.rec]) for b in range(len(scs))]
+               if record else None)
+    return BatchResult(ds, metrics, failures, info, scs, records)
+
+
+class _Batch(NamedTuple):
+    """The arrays a batch run mutates (leading scenario axis) and its fixed sizes."""
+
+    X: np.ndarray  #: (B, S) states
+    steps: np.ndarray  #: (B,) steps done
+    W: Watch  #: stacked
+    M: Monitor  #: stacked
+    code: np.ndarray
+    agent: np.ndarray
+    axis: np.ndarray
+    t_event: np.ndarray
+    active: np.ndarray  #: (B, n_total + 1) obstacle flags, index k at time k dt
+    rec: Record  #: arrays (B, n_grid, ...)
+    n_saved: np.ndarray
+    EP: object  #: typed list of EngineParams
+    n_total: int
+    save_every: int
+
+
+def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool) -> _Batch:
+    """Initial states, stacked monitors and the record of B scenarios, each observed at t = 0."""
+    sources = [s.source for s in scs]
     stack_params([pw[0] for pw in pws], sources)  # refuses scenarios of different shapes
     W = stack_watch([pw[1] for pw in pws], sources)
-    B = len(scs)
-    n = scs[0].n_agents
-    n_total = int(round(duration / dt))
+    B, n = len(scs), scs[0].n_agents
     save_every = max(1, int(round(scs[0]["simulation"]["save_interval"] / dt)))
     n_grid = n_total // save_every + 1 if record else 0
     if not record:
         save_every = n_total + 1  # run_chunk then saves nothing
-
-    inis = [s.initial() for s in scs]
     X = np.ascontiguousarray(np.stack([
         initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
         for (p, _), ini in zip(pws, inis)]))
-    eps = [prepare(p) for p, _ in pws]
+    EP = numba.typed.List()
+    for p, _ in pws:
+        EP.append(prepare(p))
     k_obstacles = pws[0][0].obstacles.shape[0]
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
                   zip(*[new_monitor(n, k_obstacles) for _ in range(B)])])
     rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
                    for r0 in [_empty_record(n)] for f in Record._fields])
-    code = np.zeros(B, np.int64)
-    agent = np.full(B, -1, np.int64)
-    axis = np.full(B, -1, np.int64)
-    t_event = np.zeros(B)
-    steps = np.zeros(B, np.int64)
-    n_saved = np.zeros(B, np.int64)
-    active = np.zeros((B, n_total + 1), np.bool_)
+    bs = _Batch(X, np.zeros(B, np.int64), W, M, np.zeros(B, np.int64), np.full(B, -1, np.int64),
+                np.full(B, -1, np.int64), np.zeros(B), np.zeros((B, n_total + 1), np.bool_), rec,
+                np.zeros(B, np.int64), EP, n_total, save_every)
     for b in range(B):
-        c, a, ax, act0, r0 = initial_record(X[b], eps[b], _at(W, b), _at(M, b))
-        code[b], agent[b], axis[b] = c, a, ax
-        active[b, 0] = act0
+        c, a, ax, act0, r0 = initial_record(X[b], EP[b], _at(W, b), _at(M, b))
+        bs.code[b], bs.agent[b], bs.axis[b] = c, a, ax
+        bs.active[b, 0] = act0
         if record:
             for f in Record._fields:
                 getattr(rec, f)[b, 0] = getattr(r0, f)[0]
-            n_saved[b] = 1
+            bs.n_saved[b] = 1
+    return bs
 
+
+def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop):
+    """Advance every running scenario chunk by chunk until all end (or ``stop()``); returns
+    (threads used, interrupted)."""
     old_threads = numba.get_num_threads()
     used = set_threads(threads)
     # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
     # fails early then frees its thread for the others.
     old_chunk = numba.set_parallel_chunksize(1)
-    EP = numba.typed.List()
-    for ep in eps:
-        EP.append(ep)
     interrupted = False
+    n_total = bs.n_total
     try:
-        while np.any((code == OK) & (steps < n_total)):
+        while np.any((bs.code == OK) & (bs.steps < n_total)):
             if stop is not None and stop():
                 interrupted = True
                 break
-            run_batch_chunk(X, steps, chunk_steps, n_total, dt, save_every, W, M, code, agent,
-                            axis, t_event, active, rec, n_saved, EP)
+            run_batch_chunk(bs.X, bs.steps, chunk_steps, n_total, dt, bs.save_every, bs.W, bs.M,
+                            bs.code, bs.agent, bs.axis, bs.t_event, bs.active, bs.rec,
+                            bs.n_saved, bs.EP)
             if progress is not None:
-                running = (code == OK) & (steps < n_total)
-                progress((steps[running].min() if running.any() else n_total) * dt,
+                running = (bs.code == OK) & (bs.steps < n_total)
+                progress((bs.steps[running].min() if running.any() else n_total) * dt,
                          n_total * dt)
     finally:
         numba.set_parallel_chunksize(old_chunk)
         numba.set_num_threads(old_threads)
-    wall = _time.perf_counter() - start
+    return used, interrupted
+
+
+def _batch_metrics(bs: _Batch, scs, pws, seeds, dt, wall, interrupted, version):
+    """(metrics dicts, failure events) of every scenario of a finished batch."""
+    from .metrics import compute
 
     metrics, failures = [], []
     for b, s in enumerate(scs):
         p = pws[b][0]
-        failure = (None if code[b] == OK else
-                   failure_event(int(code[b]), int(agent[b]), int(axis[b]),
-                                 float(t_event[b])))
-        k = int(steps[b])
-        recb = Record(*[f[b, :n_saved[b]] for f in rec])
-        integrals = unpack(X[b], n, p.rbf_centres.shape[0]).integrals.copy()
-        raw = RawRun(recb, _at(M, b), active[b, :k + 1], failure, k, wall, X[b], integrals)
+        failure = (None if bs.code[b] == OK else
+                   failure_event(int(bs.code[b]), int(bs.agent[b]), int(bs.axis[b]),
+                                 float(bs.t_event[b])))
+        k = int(bs.steps[b])
+        recb = Record(*[f[b, :bs.n_saved[b]] for f in bs.rec])
+        integrals = unpack(bs.X[b], s.n_agents, p.rbf_centres.shape[0]).integrals.copy()
+        raw = RawRun(recb, _at(bs.M, b), bs.active[b, :k + 1], failure, k, wall, bs.X[b],
+                     integrals)
         status = ("failed" if failure is not None else
-                  "interrupted" if interrupted and k < n_total else "completed")
+                  "interrupted" if interrupted and k < bs.n_total else "completed")
         m = compute(raw, s, p, dt, status)
-        m["flotilla_version"] = __version__
+        m["flotilla_version"] = version
         m["faults"] = []  # as in a single run's metrics.json; a batch injects none
         m["seed"] = int(seeds[b])
         metrics.append(m)
         failures.append(failure)
-    info = {"flotilla_version": __version__, "threads": used, "wall_time_s": wall,
-            "duration": float(duration), "dt": float(dt), "n_agents": n,
-            "record": bool(record),
-            "save_interval": float(scs[0]["simulation"]["save_interval"]) if record else None}
-    ds = to_batch_dataset(rec, n_saved, scs, seeds, metrics, inis, save_every, dt, __version__)
-    records = [Record(*[f[b, :n_saved[b]] for f in rec]) for b in range(B)] if record else None
-    return BatchResult(ds, metrics, failures, info, scs, records)
+    return metrics, failures
 
 
 def _empty_record(n: int) -> Record:

@@ -334,14 +334,8 @@ def cmd_animate(args) -> int:
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
-    parser = _Parser(prog="flotilla", description="Finite-time formation control with obstacle "
-                     "avoidance for fleets of AUVs: run scenarios, reproduce the paper.")
-    parser.add_argument("--version", action="version", version=f"flotilla {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
+def _add_run_parser(sub) -> None:
+    """The ``flotilla run`` subcommand: one scenario, or a seeded batch with --seeds."""
     p = sub.add_parser("run", help="run one scenario", description="Run one scenario and write "
                        "metrics.json and result.nc into the output folder.")
     p.add_argument("scenario", help="scenario TOML file or bundled name (e.g. paper)")
@@ -362,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --seeds: keep only the metrics and initial poses, no time series")
     p.set_defaults(func=cmd_run)
 
+
+def _add_paper_parser(sub) -> None:
+    """The ``flotilla paper`` subcommand: the three methods, the figures and report.md."""
     p = sub.add_parser("paper", help="reproduce the paper: CNL-FC, CNL and NNL",
                        description="Run the bundled paper scenario for the three methods into "
                        "OUT/CNL-FC, OUT/CNL and OUT/NNL, print the main metrics, and write the "
@@ -376,6 +373,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="overwrite results already in the output folders")
     p.set_defaults(func=cmd_paper)
 
+
+def _add_plot_parser(sub) -> None:
+    """The ``flotilla plot`` subcommand: the paper's figures for saved results."""
     p = sub.add_parser("plot", help="the paper's figures 2-13 for saved results",
                        description="Write fig02 ... fig13 for a flotilla run folder (single-method "
                        "figures) or a flotilla paper folder (all methods).")
@@ -387,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no summary line")
     p.set_defaults(func=cmd_plot)
 
+
+def _add_animate_parser(sub) -> None:
+    """The ``flotilla animate`` subcommand: a gif or mp4 of a saved run."""
     p = sub.add_parser("animate", help="animate the fleet of a saved run (gif or mp4)",
                        description="Animate the AUVs, their VSPs, the formation outline and the "
                        "obstacles of a saved run. .gif needs only matplotlib; .mp4 needs the "
@@ -402,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=cmd_animate)
 
+
+def _add_fleet_parser(sub) -> None:
+    """The ``flotilla fleet`` subcommand: write a scenario of a large lattice fleet."""
     p = sub.add_parser("fleet", help="write a scenario of a large lattice fleet",
                        description="Write a scenario TOML of N agents on a square lattice with "
                        "the paper's obstacles scaled to the fleet (flotilla.fleet).")
@@ -416,10 +422,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no summary line")
     p.set_defaults(func=cmd_fleet)
 
+
+def _add_check_parser(sub) -> None:
+    """The ``flotilla check`` subcommand: validate a scenario without running it."""
     p = sub.add_parser("check", help="validate a scenario without running it",
                        description="Validate a scenario file; exit 0 if valid, 2 if not.")
     p.add_argument("scenario", help="scenario TOML file or bundled name")
     p.set_defaults(func=cmd_check)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``flotilla`` argument parser with its subcommands, in the order of ``--help``."""
+    from . import __version__
+
+    parser = _Parser(prog="flotilla", description="Finite-time formation control with obstacle "
+                     "avoidance for fleets of AUVs: run scenarios, reproduce the paper.")
+    parser.add_argument("--version", action="version", version=f"flotilla {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_add_run_parser, _add_paper_parser, _add_plot_parser, _add_animate_parser,
+                _add_fleet_parser, _add_check_parser):
+        add(sub)
     return parser
 
 

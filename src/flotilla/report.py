@@ -130,17 +130,9 @@ def _share_by(ds, name: str, t_cut: float) -> float | None:
     return float(v[k].mean() / final) if final > 0 else None
 
 
-def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
-    """One :class:`Row` per number the paper reports in section 6 (READING.md section 5),
-    plus the method orderings the paper claims. ``metrics`` and ``datasets`` map method ->
-    metrics dict / loaded Dataset; missing methods give "not run"."""
+def _min_distance_rows(m: dict, ds, main: str, horizon: float) -> list[Row]:
+    """Rows of the minimum AUV distances to the obstacle centres (Fig. 3) of run ``main``."""
     rows: list[Row] = []
-    a0 = agent - 1
-    main = "CNL-FC" if "CNL-FC" in metrics else next(iter(metrics))
-    m, ds = metrics[main], datasets.get(main)
-    horizon = m["simulated_time"]
-
-    # Minimum distances to the obstacle centres (Fig. 3).
     vsp_min = _vsp_min_distance(ds) if ds is not None else [None] * len(PAPER_MIN_DISTANCE)
     obs = np.array(json.loads(ds.attrs["obstacles"]), float) if ds is not None else None
     for k, paper in enumerate(PAPER_MIN_DISTANCE):
@@ -165,20 +157,26 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                       f"AUV {who} at {ours:.1f} m)")
         rows.append(Row(f"min distance to O{k + 1} centre [m] ({main})", f"{paper:g}",
                         f"{ours:.2f}", reason))
+    return rows
 
-    # Avoidance windows (Fig. 3).
+
+def _window_row(m: dict, ds, main: str, horizon: float) -> Row:
+    """Row of the avoidance windows (Fig. 3) of run ``main``, with the per-obstacle detail."""
     merged = merge_windows(m["obstacle_windows"])
     per_obs = _obstacle_windows(ds) if ds is not None else []
     detail = "; ".join(f"O{k + 1}: {_windows_text(w)}" for k, w in enumerate(per_obs))
-    rows.append(Row(f"avoidance windows [s] ({main})", _windows_text(PAPER_WINDOWS),
-                    _windows_text(merged),
-                    f"ours: intervals with some VSP within R_s of an obstacle boundary "
-                    f"(repulsion acting), gaps under {WINDOW_GAP:g} s joined; per obstacle "
-                    f"{detail}. The paper reads its windows off Fig. 3."
-                    + (f" Our horizon is {horizon:g} s." if horizon < PAPER_WINDOWS[-1][1]
-                       else "")))
+    return Row(f"avoidance windows [s] ({main})", _windows_text(PAPER_WINDOWS),
+               _windows_text(merged),
+               f"ours: intervals with some VSP within R_s of an obstacle boundary "
+               f"(repulsion acting), gaps under {WINDOW_GAP:g} s joined; per obstacle "
+               f"{detail}. The paper reads its windows off Fig. 3."
+               + (f" Our horizon is {horizon:g} s." if horizon < PAPER_WINDOWS[-1][1]
+                  else ""))
 
-    # No collision (Fig. 4).
+
+def _inter_agent_rows(m: dict, ds, main: str) -> list[Row]:
+    """Row of the minimum distance between AUVs ("never collide", Fig. 4), if it was recorded."""
+    rows: list[Row] = []
     pair = m["min_inter_agent_distance"]
     if pair is not None:
         t_pair = m["min_inter_agent_time"]
@@ -201,9 +199,13 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                         f"t = {t_pair:.1f} s, while the VSPs still head from the AUVs' random "
                         f"starts to their slots; over t >= {m['transient']:g} s the minimum is "
                         f"{_g(after)} m (saved samples)."))
+    return rows
 
-    # e_11 ranges (Fig. 6).
-    windows = merge_windows(m["obstacle_windows"])
+
+def _error_range_rows(metrics: dict, datasets: dict, agent: int, windows) -> list[Row]:
+    """Rows of the e_11 ranges per axis (Fig. 6) of the methods the paper gives them for."""
+    rows: list[Row] = []
+    a0 = agent - 1
     for method, ranges in PAPER_ERROR_RANGE.items():
         mm = metrics.get(method)
         for j, axis in enumerate(AXES):
@@ -229,8 +231,12 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                             f"over t >= {mm['transient']:g} s; our range is "
                             f"{width_ours / width_paper:.2g} x the paper's width{where}"
                             + (f"; {_failed(mm)}" if _failed(mm) else "")))
+    return rows
 
-    # CNL-FC smaller than CNL, and convergence within ~4 s.
+
+def _amplitude_rows(metrics: dict, a0: int) -> list[Row]:
+    """Row of the claim "CNL-FC errors smaller than CNL's": max |e_11| per axis of both."""
+    rows: list[Row] = []
     fc, cnl = metrics.get("CNL-FC"), metrics.get("CNL")
     if fc is not None and cnl is not None and fc["error_range"] and cnl["error_range"]:
         amp = lambda mm, j: max(abs(mm["error_range"][a0][j][0]), abs(mm["error_range"][a0][j][1]))
@@ -241,6 +247,14 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                         "CNL-FC smaller than CNL",
                         "; ".join(f"{amp(fc, j):.3g} vs {amp(cnl, j):.3g}" for j in range(3)),
                         verdict))
+    return rows
+
+
+def _convergence_rows(metrics: dict, datasets: dict, agent: int, windows) -> list[Row]:
+    """Row of the CNL-FC e_11 convergence time against the paper's ~4 s (none without CNL-FC)."""
+    rows: list[Row] = []
+    a0 = agent - 1
+    fc = metrics.get("CNL-FC")
     if fc is not None:
         band = fc["settle_band"]
         ds_fc = datasets.get("CNL-FC")
@@ -262,8 +276,12 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
         rows.append(Row("CNL-FC e_11 convergence [s]",
                         f"near zero within ~{PAPER_CONVERGENCE_TIME:g}",
                         f"{_g(first)} (first), {_g(settle)} (for good)", reason))
+    return rows
 
-    # Learning indexes (Fig. 11).
+
+def _learning_rows(metrics: dict, datasets: dict, horizon: float) -> list[Row]:
+    """Rows of the mean learning indexes IAE and ITAE of J_f (Fig. 11)."""
+    rows: list[Row] = []
     for method, (p_iae, p_itae) in PAPER_LEARNING.items():
         mm = metrics.get(method)
         for name, paper, key in (("IAE", p_iae, "learning_iae"), ("ITAE", p_itae, "learning_itae")):
@@ -281,8 +299,12 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
             if horizon < 499.0:
                 reason += f" Our horizon is {horizon:g} s (the paper's about 500 s)."
             rows.append(Row(q, f"{paper:,g}", _g(ours), reason + (f" {_failed(mm)}." if _failed(mm) else "")))
+    return rows
 
-    # Orderings the paper claims.
+
+def _ordering_rows(metrics: dict) -> list[Row]:
+    """Rows of the method orderings the paper claims: tracking IAE (Fig. 7), learning IAE."""
+    rows: list[Row] = []
     present = [k for k in METHODS if k in metrics]
     if len(present) >= 2:
         order = sorted(present, key=lambda k: metrics[k]["tracking_iae_mean"])
@@ -297,6 +319,26 @@ def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
                         f"(ratio {PAPER_LEARNING['NNL'][0] / PAPER_LEARNING['CNL-FC'][0]:.3g})",
                         f"{'CNL-FC < NNL' if a < b else 'NNL <= CNL-FC'} (ratio {b / a:.3g})",
                         "agrees in kind" if a < b else "DISAGREES in kind"))
+    return rows
+
+
+def comparison_rows(metrics: dict, datasets: dict, agent: int = 1) -> list[Row]:
+    """One :class:`Row` per number the paper reports in section 6 (READING.md section 5),
+    plus the method orderings the paper claims. ``metrics`` and ``datasets`` map method ->
+    metrics dict / loaded Dataset; missing methods give "not run"."""
+    a0 = agent - 1
+    main = "CNL-FC" if "CNL-FC" in metrics else next(iter(metrics))
+    m, ds = metrics[main], datasets.get(main)
+    horizon = m["simulated_time"]
+    rows = _min_distance_rows(m, ds, main, horizon)
+    rows.append(_window_row(m, ds, main, horizon))
+    rows += _inter_agent_rows(m, ds, main)
+    windows = merge_windows(m["obstacle_windows"])
+    rows += _error_range_rows(metrics, datasets, agent, windows)
+    rows += _amplitude_rows(metrics, a0)
+    rows += _convergence_rows(metrics, datasets, agent, windows)
+    rows += _learning_rows(metrics, datasets, horizon)
+    rows += _ordering_rows(metrics)
     return rows
 
 

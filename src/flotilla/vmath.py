@@ -21,7 +21,7 @@ function           identity
 :func:`log`        log x = e ln 2 + log m, x = 2^e m, m in [sqrt(1/2), sqrt(2)),
                    log m = 2 atanh(s) = 2 (s + s^3/3 + ... + s^21/21), s = (m - 1)/(m + 1)
 :func:`log1p`      log(1 + y) = log u + (y - (u - 1))/u, u = fl(1 + y) (corrects the rounding of u)
-:func:`atanh`      atanh x = 0.5 log1p(2x / (1 - x))
+:func:`atanh`      atanh x = sign(x) 0.5 log1p(2|x| / (1 - |x|))
 :func:`tanh`       tanh x = sign(x) t, t = E/(E + 2), E = expm1(2|x|) (|x| capped at 22: tanh = 1)
 :func:`sig`        sig(x)^a = sign(x) |x|^a = sign(x) exp(a log|x|), 0 at x = 0
 :func:`wrap_angle` wrap into (-pi, pi]: pi - r, r = y - 2 pi floor(y / 2 pi), y = pi - x
@@ -30,8 +30,13 @@ function           identity
 
 Special values follow IEEE and libm (NaN in, NaN out; exp(inf) = inf, exp(-inf) = 0,
 log(0) = -inf, log(x < 0) = NaN), except that :func:`exp` returns 0 below x = -707.7 (e^x <
-1e-307) where libm returns subnormal numbers: no quantity of the closed loop is that small and
-meaningful (the RBF uses exp only above -600, see :mod:`flotilla.learning.rbf`).
+1e-307) where libm returns subnormal numbers (no quantity of the closed loop is that small
+and meaningful: an RBF feature that small is 0 for every purpose), and that -0 comes out as
++0 from tanh, log1p, atanh and the sine of :func:`cos_sin`. The scalar functions must be
+called from functions compiled with :data:`jit` (NumPy's error model: log1p(-1) = -inf, not
+ZeroDivisionError). Numba's on-disk cache does not notice a change to a function in another
+file, so after editing this module delete the ``__pycache__/*.nbi``/``*.nbc`` files of the
+package (a fresh install does this by itself).
 """
 
 from __future__ import annotations
@@ -190,9 +195,11 @@ def log1p(y):
 
 @_inline
 def atanh(x):
-    """atanh(x) = 0.5 log1p(2x/(1-x)): the transformed error z1 = atanh(e1/m) of eq. 48; inf
-    at 1, NaN beyond."""
-    return 0.5 * log1p(2.0 * x / (1.0 - x))
+    """atanh(x) = sign(x) 0.5 log1p(2|x|/(1-|x|)): the transformed error z1 = atanh(e1/m) of
+    eq. 48; odd, accurate at both ends; +-inf at +-1, NaN beyond."""
+    a = abs(x)
+    r = 0.5 * log1p(2.0 * a / (1.0 - a))
+    return r if x >= 0.0 else -r
 
 
 @_inline
@@ -217,7 +224,8 @@ _PIO2_1 = 1.57079632673412561417e+00  # pi/2 to 33 bits: k * _PIO2_1 exact for |
 _PIO2_2 = 6.07710050630396597660e-11
 _PIO2_3 = 2.02226624871116645580e-21
 _TWO_OVER_PI = 0.6366197723675814
-#: Largest |x| of the vectorised :func:`cos_sin` (the three-part reduction stays exact).
+#: Largest |x| of the vectorised :func:`cos_sin`: the three-part reduction leaves an absolute
+#: error below 1e-26 there (k * 8.5e-32, the omitted tail of pi/2).
 TRIG_MAX = 1.0e5
 
 
@@ -252,7 +260,9 @@ def cos_sin(x, c, s):
     """c = cos x, s = sin x for the array x (the headings psi of eq. 41). While every |x| <=
     TRIG_MAX: x = k pi/2 + r (three-part Cody-Waite reduction, |r| <= pi/4), the Taylor
     polynomials of sin r and cos r (to r^15, r^16; truncation < 1e-16 relative) and the
-    quadrant k mod 4 by selects, in a loop that vectorises; otherwise (or with a NaN) libm."""
+    quadrant k mod 4 by selects, in a loop that vectorises; otherwise (or with a NaN) libm.
+    Accurate to a few ulp except beside the zeros of cos and sin, where the error is absolute
+    (below 1e-26 up to TRIG_MAX, from the reduction)."""
     n = x.shape[0]
     ok = True
     for i in range(n):
@@ -281,7 +291,10 @@ def cos_sin(x, c, s):
 def wrap_angle(x):
     """Wrap an angle into (-pi, pi] (the heading error of eq. 18; docs/reading.md)."""
     y = np.pi - x
-    return np.pi - (y - 2.0 * np.pi * np.floor(y / (2.0 * np.pi)))
+    w = np.pi - (y - 2.0 * np.pi * np.floor(y / (2.0 * np.pi)))
+    # y / 2 pi can round to an integer beside odd multiples of pi: bring w back into range.
+    w = w - 2.0 * np.pi if w > np.pi else w
+    return w + 2.0 * np.pi if w < -np.pi else w
 
 
 __all__ = ["jit", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",

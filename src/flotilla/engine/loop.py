@@ -100,18 +100,29 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
     Samples are saved at every step index that is a multiple of ``save_every``; after a
     failure the last good state is appended when it is not on that grid (for ``vsp_stalled``
     that is the stalled state itself: the run ends at it).
+
+    With ``n_steps == 0`` the state x at k0 dt is checked (as after a step, without advancing
+    the timers) and recorded: the initial record, or the check of a state a fault edited.
+    This is the one compiled entry point of a single run (so the engine compiles once).
     """
     n = ep.slot_offset.shape[1]
+    ws = new_work(ep, dt)
+    xa = x.copy()
+    evaluate(k0 * dt, xa, ep, ws)
+    if n_steps == 0:
+        rec = new_record(n_steps + 1, n)
+        code, agent, axis, act = observe(k0 * dt, xa, 0.0, ep, w, mon, ws)
+        store(rec, n_steps, k0 * dt, xa, ep, ws)
+        active = np.zeros(n_steps + 1, np.bool_)
+        active[n_steps] = act
+        return xa, n_steps, code, agent, axis, k0 * dt, active, rec
     n_save = 0
     for k in range(k0 + 1, k0 + n_steps + 1):
         if k % save_every == 0:
             n_save += 1
     rec = new_record(n_save + 1, n)
     active = np.zeros(n_steps, np.bool_)
-    ws = new_work(ep, dt)
-    xa = x.copy()
     xb = np.empty_like(x)
-    evaluate(k0 * dt, xa, ep, ws)
     jj = 0
     for step in range(n_steps):
         k = k0 + step
@@ -131,9 +142,9 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
             return xb, step + 1, code, agent, axis, t_event, active[:step + 1], truncate(rec, jj + 1)
         if code != OK:
             if k % save_every != 0:
-                evaluate(k * dt, xa, ep, ws)
-                observe(k * dt, xa, 0.0, ep, w, mon, ws)
-                store(rec, jj, k * dt, xa, ep, ws)
+                evaluate(t, xa, ep, ws)
+                observe(t, xa, 0.0, ep, w, mon, ws)
+                store(rec, jj, t, xa, ep, ws)
                 jj += 1
             return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
         active[step] = act
@@ -144,37 +155,21 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
     return xa, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, truncate(rec, jj)
 
 
-@jit
 def initial_record(x, ep, w, mon):
-    """Observe and record the state at t = 0: (code, agent, axis, active, record)."""
-    n = ep.slot_offset.shape[1]
-    # Sizes and indices as run-time values: an integer literal (1, 0) in a call compiles a
-    # separate version of the callee for that literal.
-    rec = new_record(n - n + 1, n)
-    t0 = rec.time[0]
-    j0 = rec.time.shape[0] - 1
-    ws = new_work(ep, 0.01)
-    evaluate(t0, x, ep, ws)
-    code, agent, axis, act = observe(t0, x, t0, ep, w, mon, ws)
-    store(rec, j0, t0, x, ep, ws)
-    return code, agent, axis, act, rec
+    """Check and record the state at t = 0: (code, agent, axis, active, record)."""
+    _, _, code, agent, axis, _, active, rec = run_chunk(x, 0, 0, 0.01, 1, ep, w, mon)
+    return code, agent, axis, bool(active[0]), rec
 
 
-@jit
-def observe_state(t, x, ep, w, mon):
-    """The loop's check of the state x at t (after a fault edited it): (code, agent, axis)."""
-    ws = new_work(ep, 0.01)
-    evaluate(t, x, ep, ws)
-    code, agent, axis, _ = observe(t, x, 0.0, ep, w, mon, ws)
-    return code, agent, axis
+def observe_state(k, dt, x, ep, w, mon):
+    """The loop's check of the state x at step k (after a fault edited it): (code, agent,
+    axis)."""
+    return run_chunk(x, k, 0, dt, 1, ep, w, mon)[2:5]
 
 
-@jit
-def virtual_control_at(t, x, ep):
-    """nu_c (N, 3) of eq. 49 for every agent at (t, x) (for the initial differentiator state)."""
-    ws = new_work(ep, 0.01)
-    evaluate(t, x, ep, ws)
-    return ws.nu_c.T.copy()
+def _quiet_watch():
+    """A Watch that never fires (for evaluating a state outside a run)."""
+    return Watch(0.0, 1.0, False, 0.0, 0.0, np.full(3, -np.inf), np.full(3, np.inf))
 
 
 def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
@@ -188,7 +183,9 @@ def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.n
     s.vsp_velocity[:] = vsp_velocity
     s.psi_d[:] = np.arctan2(vsp_velocity[:, 1], vsp_velocity[:, 0])
     s.nu_hat[:] = velocity
-    s.nu_e[:] = virtual_control_at(0.0, x, prepare(p))
+    # nu_c does not depend on nu_e: evaluate it at the state with nu_e = 0.
+    mon = new_monitor(n, p.obstacles.shape[0])
+    s.nu_e[:] = initial_record(x, prepare(p), _quiet_watch(), mon)[4].virtual_control[0]
     return x
 
 
@@ -255,7 +252,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
         if pending and pending[0][0] == k:  # a fault, then the loop's check of the new state
             x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
             ep = prepare(p)  # a fault may change the parameters
-            code, agent, axis = observe_state(k * dt, x, ep, w, mon)
+            code, agent, axis = observe_state(k, dt, x, ep, w, mon)
             if code != OK:
                 failure = failure_event(code, agent, axis, k * dt)
             continue
@@ -275,5 +272,5 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
                   x, integrals, interrupted, p)
 
 
-__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "failure_event",
+__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "observe_state", "failure_event",
            "RawRun", "BOUNDARY_MARGIN"]

@@ -173,12 +173,13 @@ def evaluate(t, x, ep, ws):
     and the signals at (t, x) in ws."""
     n = ep.slot_offset.shape[1]
     s = unpack(x, n, ep.centres.shape[0])
-    v = ws.vs[0]
+    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    v = ws.vs[first]
     load_vsps(s, v[0:2], v[3:5], v[2])
-    vsp_stage(0, t, ep, ws)
+    vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    vehicle_stage(0, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
+    vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
 
 @jit
@@ -205,9 +206,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
     # The first stage of the next step (needs every new VSP and vehicle value).
-    vsp_stage(0, t_new, ep, ws)
+    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    vsp_stage(first, t_new, ep, ws)
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    vehicle_stage(0, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
+    vehicle_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
 
 
 

@@ -53,6 +53,101 @@ def _triangle(x, y, psi, length, half):
     return np.column_stack([x + cs * pts[:, 0] - sn * pts[:, 1], y + sn * pts[:, 0] + cs * pts[:, 1]])
 
 
+def _check_options(fps, speed, dpi, trail) -> None:
+    """Raise :class:`ArgumentError` unless fps, speed, dpi are finite > 0 and trail finite >= 0."""
+    for name, value in (("fps", fps), ("speed", speed), ("dpi", dpi)):
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            raise ArgumentError(name, value, "a finite number > 0")
+    if not (np.isfinite(trail) and trail >= 0):
+        raise ArgumentError("trail", trail, "a finite number >= 0 (s)")
+
+
+def _view(pose, vsp, obs):
+    """(x0, x1, y0, y1): the box around every AUV, VSP and obstacle, padded by 4 %."""
+    xs = np.concatenate([pose[:, :, 0].ravel(), vsp[:, :, 0].ravel(), obs[:, 0] - obs[:, 2],
+                         obs[:, 0] + obs[:, 2]])
+    ys = np.concatenate([pose[:, :, 1].ravel(), vsp[:, :, 1].ravel(), obs[:, 1] - obs[:, 2],
+                         obs[:, 1] + obs[:, 2]])
+    pad = 0.04 * max(xs.max() - xs.min(), ys.max() - ys.min(), 1.0)
+    return xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
+
+
+def _draw_static(ax, view, obs, r_s) -> None:
+    """Limits, equal aspect and labels of ``ax``, and the obstacles with their R_s reach dotted."""
+    from matplotlib.patches import Circle
+
+    x0, x1, y0, y1 = view
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x$ [m]")
+    ax.set_ylabel("$y$ [m]")
+    for x, y, r in obs:
+        ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8))
+        ax.add_patch(Circle((x, y), r + r_s, fill=False, ec="0.4", lw=0.5, ls=":"))
+
+
+def _moving_artists(ax, n, hull, cmap):
+    """(trails, bodies, vsps, outline, stamp): the artists that each frame updates."""
+    from matplotlib.patches import Polygon
+
+    trails = [ax.plot([], [], color=cmap(i % 10), lw=0.8)[0] for i in range(n)]
+    bodies = [ax.add_patch(Polygon(np.zeros((3, 2)), closed=True, fc=cmap(i % 10), ec="k",
+                                   lw=0.4, zorder=5)) for i in range(n)]
+    vsps = ax.plot([], [], "x", color="k", ms=3.5, mew=0.8, zorder=6, label="VSP")[0]
+    outline = ax.add_patch(Polygon(np.zeros((max(len(hull), 1), 2)), closed=True, fill=False,
+                                   ec="0.3", lw=0.7, ls="--", zorder=4))
+    stamp = ax.text(0.01, 0.97, "", transform=ax.transAxes, va="top", fontsize=8,
+                    bbox=dict(fc="white", ec="none", alpha=0.8))
+    return trails, bodies, vsps, outline, stamp
+
+
+def _frame_updater(artists, t, pose, vsp, idx, hull, trail, every, size):
+    """The FuncAnimation callback that draws frame ``frame`` (saved sample ``idx[frame]``)."""
+    trails, bodies, vsps, outline, stamp = artists
+    length, half = size
+    n = pose.shape[1]
+
+    def update(frame):
+        k = idx[frame]
+        k_tail = int(np.searchsorted(t, t[k] - trail))
+        for i in range(n):
+            trails[i].set_data(pose[k_tail:k + 1:every, i, 0], pose[k_tail:k + 1:every, i, 1])
+            bodies[i].set_xy(_triangle(pose[k, i, 0], pose[k, i, 1], pose[k, i, 2], length,
+                                       half))
+        vsps.set_data(vsp[k, :, 0], vsp[k, :, 1])
+        if len(hull) >= 3:
+            outline.set_xy(pose[k, hull, :2])
+        stamp.set_text(f"t = {t[k]:6.1f} s")
+        return trails + bodies + [vsps, outline, stamp]
+
+    return update
+
+
+def _save(fig, update, frames: int, path: Path, writer, dpi, progress: bool) -> None:
+    """Freeze the layout on the last frame, then write every frame to ``path`` (tqdm bar)."""
+    from matplotlib.animation import FuncAnimation
+
+    update(frames - 1)
+    fig.canvas.draw()  # solve the layout once, on the widest time stamp, then freeze it
+    fig.set_layout_engine("none")
+    anim = FuncAnimation(fig, update, frames=frames, blit=False, repeat=False)
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=frames, unit="frame", desc=f"animate {path.name}", file=sys.stderr)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        anim.save(path, writer=writer, dpi=dpi,
+                  progress_callback=(lambda i, total: bar.update(1)) if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 100.0,
             trail: float = 30.0, method: str | None = None, progress: bool = True) -> Path:
     """Write an animation of one run to ``out`` (.gif or .mp4) and return its path.
@@ -61,16 +156,10 @@ def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 1
     trajectory tails (s). ``results`` is a Dataset, a Result or a mapping of them (``method``
     picks one; default CNL-FC).
     """
-    for name, value in (("fps", fps), ("speed", speed), ("dpi", dpi)):
-        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-            raise ArgumentError(name, value, "a finite number > 0")
-    if not (np.isfinite(trail) and trail >= 0):
-        raise ArgumentError("trail", trail, "a finite number >= 0 (s)")
+    _check_options(fps, speed, dpi, trail)
     path = Path(out)
     writer = _writer(path, fps)
     method, ds = c.main_run(c.as_runs(results), method)
-    from matplotlib.animation import FuncAnimation
-    from matplotlib.patches import Circle, Polygon
 
     t = ds["time"].values
     pose = ds["pose"].values
@@ -79,13 +168,8 @@ def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 1
     idx = frame_indices(t, fps, speed)
     obs = c.obstacles(ds)
     r_s = float(ds.attrs["safety_radius"])
-    xs = np.concatenate([pose[:, :, 0].ravel(), vsp[:, :, 0].ravel(), obs[:, 0] - obs[:, 2],
-                         obs[:, 0] + obs[:, 2]])
-    ys = np.concatenate([pose[:, :, 1].ravel(), vsp[:, :, 1].ravel(), obs[:, 1] - obs[:, 2],
-                         obs[:, 1] + obs[:, 2]])
-    pad = 0.04 * max(xs.max() - xs.min(), ys.max() - ys.min(), 1.0)
-    x0, x1, y0, y1 = xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
-    length, half = AUV_LENGTH * (x1 - x0), AUV_HALF_WIDTH * (x1 - x0)
+    x0, x1, y0, y1 = view = _view(pose, vsp, obs)
+    size = AUV_LENGTH * (x1 - x0), AUV_HALF_WIDTH * (x1 - x0)
     hull = c.hull_order(c.offsets(ds))
     cmap = c.mpl().colormaps["tab10"]
     every = max(1, int(round(0.5 / max(np.median(np.diff(t)) if t.size > 1 else 0.5, 1e-9))))
@@ -94,54 +178,10 @@ def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 1
         height = min(6.0, max(2.5, c.PAGE_WIDTH * (y1 - y0) / (x1 - x0) + 0.6))
         fig, axes = c.new_figure(c.PAGE_WIDTH, height)
         ax = axes[0, 0]
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
-        ax.set_xlabel("$x$ [m]")
-        ax.set_ylabel("$y$ [m]")
-        for x, y, r in obs:
-            ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8))
-            ax.add_patch(Circle((x, y), r + r_s, fill=False, ec="0.4", lw=0.5, ls=":"))
-        trails = [ax.plot([], [], color=cmap(i % 10), lw=0.8)[0] for i in range(n)]
-        bodies = [ax.add_patch(Polygon(np.zeros((3, 2)), closed=True, fc=cmap(i % 10), ec="k",
-                                       lw=0.4, zorder=5)) for i in range(n)]
-        vsps = ax.plot([], [], "x", color="k", ms=3.5, mew=0.8, zorder=6, label="VSP")[0]
-        outline = ax.add_patch(Polygon(np.zeros((max(len(hull), 1), 2)), closed=True, fill=False,
-                                       ec="0.3", lw=0.7, ls="--", zorder=4))
-        stamp = ax.text(0.01, 0.97, "", transform=ax.transAxes, va="top", fontsize=8,
-                        bbox=dict(fc="white", ec="none", alpha=0.8))
+        _draw_static(ax, view, obs, r_s)
+        artists = _moving_artists(ax, n, hull, cmap)
         ax.set_title(f"{c.label(method, ds)}: AUVs (triangles), VSPs (x), formation outline "
                      "(dashed)")
-
-        def update(frame):
-            k = idx[frame]
-            k_tail = int(np.searchsorted(t, t[k] - trail))
-            for i in range(n):
-                trails[i].set_data(pose[k_tail:k + 1:every, i, 0], pose[k_tail:k + 1:every, i, 1])
-                bodies[i].set_xy(_triangle(pose[k, i, 0], pose[k, i, 1], pose[k, i, 2], length,
-                                           half))
-            vsps.set_data(vsp[k, :, 0], vsp[k, :, 1])
-            if len(hull) >= 3:
-                outline.set_xy(pose[k, hull, :2])
-            stamp.set_text(f"t = {t[k]:6.1f} s")
-            return trails + bodies + [vsps, outline, stamp]
-
-        update(len(idx) - 1)
-        fig.canvas.draw()  # solve the layout once, on the widest time stamp, then freeze it
-        fig.set_layout_engine("none")
-        anim = FuncAnimation(fig, update, frames=len(idx), blit=False, repeat=False)
-        bar = None
-        if progress:
-            import sys
-
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(idx), unit="frame", desc=f"animate {path.name}", file=sys.stderr)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            anim.save(path, writer=writer, dpi=dpi,
-                      progress_callback=(lambda i, total: bar.update(1)) if bar else None)
-        finally:
-            if bar is not None:
-                bar.close()
+        update = _frame_updater(artists, t, pose, vsp, idx, hull, trail, every, size)
+        _save(fig, update, len(idx), path, writer, dpi, progress)
     return path

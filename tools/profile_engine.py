@@ -23,7 +23,10 @@ from flotilla.engine.monitors import check
 from flotilla.engine.step import advance, evaluate, new_work, stage_features, vehicle_stage, vsp_stage
 from flotilla.learning.composite import network_output, spem, weight_update
 from flotilla.engine.layout import new_monitor
-from flotilla.vmath import jit
+from numba import njit
+
+#: Not cached: a cached harness would keep the engine code it inlined when the engine changes.
+jit = njit(error_model="numpy")
 
 
 @jit

@@ -44,7 +44,10 @@ from __future__ import annotations
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
+from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 #: The one set of compile options of the compiled core.
 jit = njit(cache=True, error_model="numpy")
@@ -55,10 +58,26 @@ jit_sum = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"}
 _inline = njit(cache=True, error_model="numpy", inline="always")
 
 
-@njit(cache=True, inline="always")
-def flat(a):
-    """The C-contiguous array a as one flat view: loops over axis x agent lanes."""
-    return a.reshape(a.size)
+@intrinsic
+def flat(typingctx, a):
+    """The C-contiguous array a as one flat view (same data, no copy), for loops over the
+    axis x agent lanes. ``a.reshape(a.size)`` does the same through a run-time helper that
+    costs ~30 ns per call, as much as the loop it serves on a 10-agent fleet."""
+    if not (isinstance(a, types.Array) and a.layout == "C"):
+        return None
+    ret = a.copy(ndim=1, layout="C")
+
+    def codegen(context, builder, signature, args):
+        src = make_array(signature.args[0])(context, builder, args[0])
+        out = make_array(ret)(context, builder)
+        size = context.get_constant(types.intp, 1)
+        for extent in cgutils.unpack_tuple(builder, src.shape):
+            size = builder.mul(size, extent)
+        populate_array(out, data=src.data, shape=[size], strides=[src.itemsize],
+                       itemsize=src.itemsize, meminfo=src.meminfo, parent=src.parent)
+        return impl_ret_borrowed(context, builder, ret, out._getvalue())
+
+    return ret(a), codegen
 
 
 @intrinsic
@@ -72,6 +91,31 @@ def fma(typingctx, a, b, c):
         return builder.fma(*args)
 
     return sig_, codegen
+
+
+@intrinsic
+def view(typingctx, a, shape):
+    """The C-contiguous array a seen with the C-contiguous ``shape`` (a tuple of ints whose
+    product must be a.size; not checked): :func:`flat`'s zero-cost reshape, used by the state
+    layout (engine.layout.unpack)."""
+    if not (isinstance(a, types.Array) and a.layout == "C" and isinstance(shape, types.UniTuple)
+            and isinstance(shape.dtype, types.Integer)):
+        return None
+    ret = a.copy(ndim=shape.count, layout="C")
+
+    def codegen(context, builder, signature, args):
+        src = make_array(signature.args[0])(context, builder, args[0])
+        out = make_array(ret)(context, builder)
+        dims = [context.cast(builder, d, signature.args[1].dtype, types.intp)
+                for d in cgutils.unpack_tuple(builder, args[1])]
+        strides = [src.itemsize]
+        for d in reversed(dims[1:]):
+            strides.insert(0, builder.mul(strides[0], d))
+        populate_array(out, data=src.data, shape=dims, strides=strides, itemsize=src.itemsize,
+                       meminfo=src.meminfo, parent=src.parent)
+        return impl_ret_borrowed(context, builder, ret, out._getvalue())
+
+    return ret(a, shape), codegen
 
 
 @intrinsic
@@ -298,4 +342,4 @@ def wrap_angle(x):
 
 
 __all__ = ["jit", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
-           "wrap_angle", "cos_sin", "flat"]
+           "wrap_angle", "cos_sin", "flat", "view", "fma"]

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..vmath import jit
+from ..vmath import jit, view
 
 
 class State(NamedTuple):
@@ -73,25 +73,25 @@ def state_size(n, n_rbf):
 def unpack(x, n, n_rbf):
     """Views of the flat vector x as a :class:`State`."""
     a = 0
-    pose = x[a:a + 3 * n].reshape((n, 3))
+    pose = view(x[a:a + 3 * n], (n, 3))
     a += 3 * n
-    velocity = x[a:a + 3 * n].reshape((n, 3))
+    velocity = view(x[a:a + 3 * n], (n, 3))
     a += 3 * n
-    q = x[a:a + 2 * n].reshape((n, 2))
+    q = view(x[a:a + 2 * n], (n, 2))
     a += 2 * n
-    p = x[a:a + 2 * n].reshape((n, 2))
+    p = view(x[a:a + 2 * n], (n, 2))
     a += 2 * n
     psi_d = x[a:a + n]
     a += n
-    nu_e = x[a:a + 3 * n].reshape((n, 3))
+    nu_e = view(x[a:a + 3 * n], (n, 3))
     a += 3 * n
-    nu_g = x[a:a + 3 * n].reshape((n, 3))
+    nu_g = view(x[a:a + 3 * n], (n, 3))
     a += 3 * n
-    nu_hat = x[a:a + 3 * n].reshape((n, 3))
+    nu_hat = view(x[a:a + 3 * n], (n, 3))
     a += 3 * n
-    weights = x[a:a + 3 * n_rbf * n].reshape((n, 3, n_rbf))
+    weights = view(x[a:a + 3 * n_rbf * n], (n, 3, n_rbf))
     a += 3 * n_rbf * n
-    integrals = x[a:a + 4 * n].reshape((n, 4))
+    integrals = view(x[a:a + 4 * n], (n, 4))
     return State(pose, velocity, q, p, psi_d, nu_e, nu_g, nu_hat, weights, integrals)
 
 

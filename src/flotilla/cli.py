@@ -9,6 +9,7 @@ be written; 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM) with the parti
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -62,6 +63,39 @@ def _progress(quiet: bool, total: float, label: str):
     return update, bar.close
 
 
+class _CompileNotice:
+    """Says so on stderr when the first chunk of a run takes longer than ``delay`` seconds: that
+    is Numba compiling the engine into its on-disk cache (a first run after installing; later
+    runs load it in well under a second). ``first()`` marks the first chunk as done."""
+
+    def __init__(self, quiet: bool, delay: float = 1.5):
+        import threading
+
+        self._timer = None if quiet else threading.Timer(delay, self._say)
+        if self._timer is not None:
+            self._timer.daemon = True
+            self._timer.start()
+
+    @staticmethod
+    def _say():
+        print("flotilla: compiling the simulator (first run only, about a minute)...",
+              file=sys.stderr, flush=True)
+
+    def first(self):
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+
+def _noticing(notice: _CompileNotice, update):
+    """``update`` (a progress callback or None) that first cancels ``notice``."""
+    def call(t, total):
+        notice.first()
+        if update is not None:
+            update(t, total)
+    return call
+
+
 def _load(name: str, duration: float | None = None):
     from .scenario import load_scenario
 
@@ -76,9 +110,11 @@ def _run_one(scenario, method, out: Path, quiet: bool, stop=None):
 
     label = f"{scenario.name} {method or scenario.method}"
     update, close = _progress(quiet, scenario["simulation"]["duration"], label)
+    notice = _CompileNotice(quiet)
     try:
-        result = simulate(scenario, method=method, progress=update, stop=stop)
+        result = simulate(scenario, method=method, progress=_noticing(notice, update), stop=stop)
     finally:
+        notice.first()
         close()
     result.save(out)
     for w in result.metrics["warnings"]:
@@ -130,11 +166,14 @@ def _run_seeds(args, scenario, method) -> int:
     _claim([out], args.force)
     label = f"{scenario.name} {method} x{len(seeds)}"
     update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
+    notice = _CompileNotice(args.quiet)
     try:
         with StopRequest() as stop:
             batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,
-                                   threads=args.threads, progress=update, stop=stop)
+                                   threads=args.threads, progress=_noticing(notice, update),
+                                   stop=stop)
     finally:
+        notice.first()
         close()
     batch.save(out)
     if stop.signum is not None:
@@ -253,7 +292,7 @@ def _write_figures(runs: dict, out: Path):
                 "(pip install 'flotilla[plot]', then flotilla plot on this folder).")
         print(f"warning: {note}", file=sys.stderr)
         return (), note
-    written = save_figures(runs, out)
+    written = save_figures(runs, out, workers=min(4, os.cpu_count() or 1))
     return tuple(n for n in FIGURES if out / f"fig{n:02d}.png" in written), None
 
 

@@ -23,26 +23,55 @@ from .figures import (CAPTIONS, FIGURES, fig02_trajectories, fig03_obstacle_dist
 
 
 def save_figures(results, out_dir, agent: int = 1, formats=("png", "pdf"),
-                 numbers=None) -> list[Path]:
+                 numbers=None, workers: int = 1) -> list[Path]:
     """Write ``figNN.<format>`` for each figure number (default 2-13) into ``out_dir``.
 
-    Returns the paths written, in order (fig. 4 is skipped for a single agent).
+    Returns the paths written, in order (fig. 4 is skipped for a single agent). ``workers``
+    > 1 draws the figures in that many forked processes (matplotlib is not thread-safe);
+    the files are the same as drawn in one process.
     """
     runs = as_runs(results)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
     n_agents = max(ds.sizes["agent"] for ds in runs.values())
-    for num in (FIGURES if numbers is None else numbers):
-        if num == 4 and n_agents < 2:
-            continue  # no pairs to draw
-        fig = FIGURES[num](runs, agent=agent)
-        for k, fmt in enumerate(formats):
-            path = out / f"fig{num:02d}.{fmt}"
-            fig.savefig(path, format=fmt)
-            if k == 0:  # the layout is solved by the first draw; the others reuse it
-                fig.set_layout_engine("none")
-            written.append(path)
+    todo = [num for num in (FIGURES if numbers is None else numbers)
+            if not (num == 4 and n_agents < 2)]  # fig. 4 needs pairs
+    jobs = [(num, agent, tuple(formats), out) for num in todo]
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing
+
+        global _FORKED_RUNS
+        _FORKED_RUNS = runs  # inherited by the forked workers, not pickled
+        try:
+            ctx = multiprocessing.get_context("fork")
+            # Slowest figures first (fig. 4 draws every pair) so the workers end together.
+            order = sorted(range(len(jobs)), key=lambda k: jobs[k][0] != 4)
+            with ctx.Pool(min(workers, len(jobs))) as pool:
+                drawn = pool.map(_draw_forked, [jobs[k] for k in order], chunksize=1)
+        finally:
+            _FORKED_RUNS = None
+        by_job = dict(zip(order, drawn))
+        return [path for k in range(len(jobs)) for path in by_job[k]]
+    return [path for job in jobs for path in _draw(runs, *job)]
+
+
+_FORKED_RUNS = None
+
+
+def _draw_forked(job):
+    return _draw(_FORKED_RUNS, *job)
+
+
+def _draw(runs, num, agent, formats, out) -> list[Path]:
+    """Draw figure ``num`` once and save it in each format."""
+    fig = FIGURES[num](runs, agent=agent)
+    written = []
+    for k, fmt in enumerate(formats):
+        path = out / f"fig{num:02d}.{fmt}"
+        fig.savefig(path, format=fmt)
+        if k == 0:  # the layout is solved by the first draw; the others reuse it
+            fig.set_layout_engine("none")
+        written.append(path)
     return written
 
 

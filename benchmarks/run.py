@@ -1,4 +1,4 @@
-"""flotilla benchmark suite (issue 4): ``python benchmarks/run.py [--quick] [--json FILE]``.
+"""flotilla benchmark suite: ``python benchmarks/run.py [--quick] [--json FILE]``.
 
 For each case it prints flotilla's time, the baseline's time measured in the same run (the
 plain NumPy twin of the closed loop, ``tests/twin.py``), their ratio and the peak memory of
@@ -45,10 +45,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 TAG = "BENCH_RESULT "
 
-#: Targets of issue 4 (full mode only).
-TARGETS = {"a": "steady <= 1.5 s and >= 25x the twin", "b": ">= 600 scenario-s per wall-s",
-           "c": "N = 1000 < 60 s; exponent (N = 100..1000) <= 1.2",
-           "d": "cold < 30 s, warm < 10 s"}
+#: Targets of the engine issue (full mode only).
+TARGETS = {"a": "steady <= 0.8 s", "b": ">= 1200 scenario-s per wall-s on 2 cores",
+           "c": "N = 1000 <= 30 s; exponent (N = 100..1000) <= 1.1",
+           "d": "cold <= 30 s, warm <= 8 s"}
 
 FULL = {"a_duration": 500.0, "b_count": 64, "b_duration": 100.0,
         "c_sizes": [10, 100, 300, 1000], "c_duration": 100.0, "d_duration": None}

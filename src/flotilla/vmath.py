@@ -53,6 +53,10 @@ from numba.np.arrayobj import make_array, populate_array
 jit = njit(cache=True, error_model="numpy")
 #: :data:`jit` plus reassociation, for the dot products over the RBF nodes only.
 jit_sum = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+#: For the stage functions of the engine's step (engine.step): inlined into the step at the
+#: Numba level, so the dozens of arrays of the work and parameter tuples they receive are not
+#: reference-counted (two atomic operations each) at every call; 500 s paper run 1.39 -> 1.29 s.
+jit_stage = njit(cache=True, error_model="numpy", inline="always")
 #: The scalar functions below are inlined where they are called (into the loops over agents):
 #: left to LLVM's cost model, the larger ones stay calls, and a call stops vectorisation.
 _inline = njit(cache=True, error_model="numpy", inline="always")

@@ -35,7 +35,7 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
                                   weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
-from ..vmath import cos_sin, jit
+from ..vmath import cos_sin, jit, jit_stage
 from .layout import (NV, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps,
                      unpack)
 
@@ -92,7 +92,7 @@ def new_work(ep, dt):
                 weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak))
 
 
-@jit
+@jit_stage
 def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
     v = ws.vs[s]
@@ -105,7 +105,7 @@ def vsp_stage(s, t, ep, ws):
             d[a, i] = v[3 + a, i]
 
 
-@jit
+@jit_stage
 def stage_features(s, nu, ep, ws):
     """RBF features phi[s] (N, P) of eq. 7 at the stage velocities nu (3, N), and the dot
     products with the earlier stages (learning.composite.feature_dots)."""
@@ -122,7 +122,7 @@ def stage_features(s, nu, ep, ws):
                  ws.phi, ws.dots)
 
 
-@jit
+@jit_stage
 def index_rates(t, e, f, f_hat, out):
     """Integrands of the performance indexes (section 6) into ``out`` (4, N): ||e1||,
     t ||e1||, ||e_f||, t ||e_f|| with e_f = f - W^T phi."""
@@ -138,7 +138,7 @@ def index_rates(t, e, f, f_hat, out):
         out[3, i] = t * efn
 
 
-@jit
+@jit_stage
 def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
     (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.

@@ -20,7 +20,8 @@ from flotilla.control.funnel import transformed_error
 from flotilla.engine.layout import prepare, unpack
 from flotilla.engine.loop import initial_state
 from flotilla.engine.monitors import check
-from flotilla.engine.step import advance, evaluate, new_work, stage_features, vehicle_stage, vsp_stage
+from flotilla.engine.step import (advance, evaluate, new_work, stage_features, vehicle_stage,
+                                  vsp_stage)
 from flotilla.learning.composite import network_output, spem, weight_update
 from flotilla.engine.layout import new_monitor
 from numba import njit

@@ -149,7 +149,8 @@ def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, W, M, code, agen
     RK4 steps from its own step count, one scenario per thread.
 
     Mutates X (B, S) states, steps (B,), the stacked monitors M, the event arrays code, agent,
-    axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time k dt), and rec (a Record with arrays
+    axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time k dt), and
+    rec (a Record with arrays
     (B, n_grid, ...)) with n_saved (B,) samples each. ``EP`` is a typed list of the
     scenarios' :class:`~flotilla.engine.layout.EngineParams`. Only samples on the save grid
     (step index a multiple of save_every) are kept; the extra last-good-state sample that

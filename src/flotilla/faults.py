@@ -3,7 +3,8 @@
 Faults test that a run which goes wrong is *recorded*, not crashed: each fault below produces
 a documented failure kind (:mod:`flotilla.engine.monitors`) for the agent it hits, and everything
 simulated up to it is kept and saved like any failed run. Pass them to
-``flotilla.simulate(scenario, faults=[...])`` (or ``flotilla.engine.loop.integrate(..., faults=...)``).
+``flotilla.simulate(scenario, faults=[...])`` (or
+``flotilla.engine.loop.integrate(..., faults=...)``).
 
 A fault acts at the step boundary k = round(time / dt), 0 < k < number of steps: the driver
 stops the compiled loop there, edits the state (or the parameters), and checks the edited

@@ -139,7 +139,8 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
             # A stall is a good state at which the run ends: keep it as the last sample.
             active[step] = act
             store(rec, jj, t_new, xb, ep, ws)
-            return xb, step + 1, code, agent, axis, t_event, active[:step + 1], truncate(rec, jj + 1)
+            return (xb, step + 1, code, agent, axis, t_event, active[:step + 1],
+                    truncate(rec, jj + 1))
         if code != OK:
             if k % save_every != 0:
                 evaluate(t, xa, ep, ws)
@@ -209,7 +210,8 @@ def failure_event(code: int, agent: int, axis: int, t: float) -> FailureEvent:
 class RawRun(NamedTuple):
     record: Record
     monitor: Monitor
-    active_steps: np.ndarray  #: bool per state 0..n, index k at time k dt (obstacle repulsion active)
+    #: bool per state 0..n, index k at time k dt: some VSP's obstacle repulsion is active
+    active_steps: np.ndarray
     failure: FailureEvent | None
     steps: int
     wall_time_s: float
@@ -272,5 +274,6 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
                   x, integrals, interrupted, p)
 
 
-__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "observe_state", "failure_event",
+__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "observe_state",
+           "failure_event",
            "RawRun", "BOUNDARY_MARGIN"]

@@ -48,7 +48,8 @@ def first_nonfinite_agent(s):
     """The first agent with a non-finite entry in any field of the State views s, or -1."""
     for i in range(s.pose.shape[0]):
         if not (np.all(np.isfinite(s.pose[i])) and np.all(np.isfinite(s.velocity[i]))
-                and np.all(np.isfinite(s.vsp_position[i])) and np.all(np.isfinite(s.vsp_velocity[i]))
+                and np.all(np.isfinite(s.vsp_position[i]))
+                and np.all(np.isfinite(s.vsp_velocity[i]))
                 and np.isfinite(s.psi_d[i]) and np.all(np.isfinite(s.nu_e[i]))
                 and np.all(np.isfinite(s.nu_g[i])) and np.all(np.isfinite(s.nu_hat[i]))
                 and np.all(np.isfinite(s.weights[i])) and np.all(np.isfinite(s.integrals[i]))):

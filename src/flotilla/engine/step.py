@@ -48,7 +48,7 @@ class Work(NamedTuple):
     (row, agent). Allocated once per chunk; nothing is allocated in the step loop."""
 
     vs: np.ndarray  #: (4, 5, N) VSP stage values [q_x, q_y, psi_d, p_x, p_y]: rows 0-2 = eta_d
-    dv: np.ndarray  #: (4, 5, N) their derivatives [p_x, p_y, psi_d_dot, tau_x, tau_y]: 0-2 = eta_d_dot
+    dv: np.ndarray  #: (4, 5, N) derivatives [p_x, p_y, psi_d_dot, tau_x, tau_y]: 0-2 = eta_d_dot
     rep: np.ndarray  #: (2, N) agent repulsion s_i
     y: np.ndarray  #: (NV, N) vehicle block at the start of the step (engine.layout rows)
     ys: np.ndarray  #: (NV, N) vehicle block at a stage
@@ -88,7 +88,8 @@ def new_work(ep, dt):
                 z3.copy(), np.zeros((4, ep.axis_u.shape[0], n)),
                 np.zeros((4, ep.axis_v.shape[0], n)), np.zeros((4, ep.axis_r.shape[0], n)),
                 np.zeros((4, n, n_p)), np.zeros((4, n)),
-                np.zeros(ep.axis_v.shape[0] * ep.axis_r.shape[0]), np.zeros((4, 3, n)), new_cells(n),
+                np.zeros(ep.axis_v.shape[0] * ep.axis_r.shape[0]), np.zeros((4, 3, n)),
+                new_cells(n),
                 weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak))
 
 

@@ -4,10 +4,12 @@
 and RBF nodes, dt, duration, save interval) and may differ in every value (initial poses,
 gains, obstacles, method). Each scenario's :class:`~flotilla.params.Watch` and
 :class:`~flotilla.engine.layout.Monitor` fields are stacked on a leading *scenario* axis and
-its :class:`~flotilla.engine.layout.EngineParams` kept in a typed list; the compiled
-:func:`run_batch_chunk` advances every scenario that is still running by one chunk of steps,
-one scenario per thread (``numba.prange``), through the same chunk function a single run uses
-(:func:`flotilla.engine.loop.run_chunk`). So a scenario of a batch follows
+its :class:`~flotilla.engine.layout.EngineParams` kept in a list; the compiled
+:func:`run_batch_chunk` advances one scenario by one chunk of steps through the same chunk
+function a single run uses (:func:`flotilla.engine.loop.run_chunk`), with the GIL released, so
+a pool of Python threads runs one scenario per thread on all cores (a ``numba.prange`` kernel
+would compile a second copy of the whole engine: about 35 s more on a cold cache, for the same
+speed). So a scenario of a batch follows
 exactly the arithmetic of the same scenario run alone (the tests check bit-identity), each
 scenario carries its own failure status, and one that fails only stops itself.
 
@@ -17,7 +19,7 @@ paper run saved every 0.1 s, 0.9 GB for 64). ``save_interval`` thins the record 
 
 Threads: ``threads=None`` uses Numba's current thread count, which defaults to the
 ``NUMBA_NUM_THREADS`` environment variable or else the number of CPU cores; ``threads=n``
-sets it (``1 <= n <= NUMBA_NUM_THREADS``) for the call only. Results do not depend on it.
+(``1 <= n <= NUMBA_NUM_THREADS``) uses n for the call only. Results do not depend on it.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Callable, Iterable, NamedTuple, Sequence
 import numba
 import numpy as np
 import xarray as xr
-from numba import njit, prange
+from numba import njit
 
 from .errors import ArgumentError, FailureEvent, ScenarioError
 from .params import Params, Watch
@@ -142,30 +144,27 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
     t_event[b] = t_ev
 
 
-@njit(parallel=True, cache=True)
-def run_batch_chunk(X, steps, n_steps, n_total, dt, save_every, W, M, code, agent, axis,
-                    t_event, active, rec, n_saved, EP):
-    """Advance every running scenario b (code[b] == OK, steps[b] < n_total) by up to n_steps
-    RK4 steps from its own step count, one scenario per thread.
+@njit(cache=True, nogil=True)
+def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, agent, axis,
+                    t_event, active, rec, n_saved, ep):
+    """Advance scenario b, if it is still running (code[b] == OK, steps[b] < n_total), by up
+    to n_steps RK4 steps from its own step count, without the GIL (a thread of the pool).
 
-    Mutates X (B, S) states, steps (B,), the stacked monitors M, the event arrays code, agent,
-    axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time k dt), and
-    rec (a Record with arrays
-    (B, n_grid, ...)) with n_saved (B,) samples each. ``EP`` is a typed list of the
-    scenarios' :class:`~flotilla.engine.layout.EngineParams`. Only samples on the save grid
-    (step index a multiple of save_every) are kept; the extra last-good-state sample that
-    :func:`~flotilla.engine.loop.run_chunk` appends after a failure is not.
+    Mutates row b of X (B, S) states, steps (B,), the stacked monitors M, the event arrays
+    code, agent, axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time
+    k dt), and rec (a Record with arrays (B, n_grid, ...)) with n_saved (B,) samples each.
+    ``ep`` is the scenario's :class:`~flotilla.engine.layout.EngineParams`. Only samples on the
+    save grid (step index a multiple of save_every) are kept; the extra last-good-state sample
+    that :func:`~flotilla.engine.loop.run_chunk` appends after a failure is not.
     """
-    for b in prange(X.shape[0]):
-        if code[b] != OK or steps[b] >= n_total:
-            continue
-        k0 = steps[b]
-        n = min(n_steps, n_total - k0)
-        x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every,
-                                                    EP[np.int64(b)], watch_at(W, b),
-                                                    monitor_at(M, b))
-        absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
-               t_event, active, rec, n_saved)
+    if code[b] != OK or steps[b] >= n_total:
+        return
+    k0 = steps[b]
+    n = min(n_steps, n_total - k0)
+    x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every, ep,
+                                                watch_at(W, b), monitor_at(M, b))
+    absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
+           t_event, active, rec, n_saved)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -204,15 +203,23 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def set_threads(threads: int | None) -> int:
-    """Set Numba's thread count for this thread (None: leave it); return the count in force."""
+def _thread_count(threads: int | None) -> int:
+    """The number of threads a batch uses: ``threads`` (validated) or Numba's count."""
     limit = numba.config.NUMBA_NUM_THREADS
+    if threads is None:
+        return numba.get_num_threads()
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
+            or not 1 <= threads <= limit:
+        raise ArgumentError("threads", threads, f"an integer from 1 to NUMBA_NUM_THREADS = "
+                            f"{limit} (set that environment variable to allow more)")
+    return int(threads)
+
+
+def set_threads(threads: int | None) -> int:
+    """Set Numba's thread count for this thread (None: leave it); return the count in force
+    (the default size of a batch's thread pool)."""
     if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
-                or not 1 <= threads <= limit:
-            raise ArgumentError("threads", threads, f"an integer from 1 to NUMBA_NUM_THREADS = "
-                                f"{limit} (set that environment variable to allow more)")
-        numba.set_num_threads(int(threads))
+        numba.set_num_threads(_thread_count(threads))
     return numba.get_num_threads()
 
 
@@ -433,7 +440,7 @@ class _Batch(NamedTuple):
     active: np.ndarray  #: (B, n_total + 1) obstacle flags, index k at time k dt
     rec: Record  #: arrays (B, n_grid, ...)
     n_saved: np.ndarray
-    EP: object  #: typed list of EngineParams
+    EP: list  #: EngineParams of each scenario
     n_total: int
     save_every: int
 
@@ -451,9 +458,7 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool) -> _Batc
     X = np.ascontiguousarray(np.stack([
         initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
         for (p, _), ini in zip(pws, inis)]))
-    EP = numba.typed.List()
-    for p, _ in pws:
-        EP.append(prepare(p))
+    EP = [prepare(p) for p, _ in pws]
     k_obstacles = pws[0][0].obstacles.shape[0]
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
                   zip(*[new_monitor(n, k_obstacles) for _ in range(B)])])
@@ -474,30 +479,32 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool) -> _Batc
 
 
 def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop):
-    """Advance every running scenario chunk by chunk until all end (or ``stop()``); returns
-    (threads used, interrupted)."""
-    old_threads = numba.get_num_threads()
-    used = set_threads(threads)
-    # Hand scenarios to threads one at a time (not in equal blocks up front): a scenario that
-    # fails early then frees its thread for the others.
-    old_chunk = numba.set_parallel_chunksize(1)
+    """Advance every running scenario chunk by chunk until all end (or ``stop()``), one
+    scenario per thread of a pool; returns (threads used, interrupted)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    used = _thread_count(threads)
     interrupted = False
     n_total = bs.n_total
-    try:
+
+    def advance(b):
+        run_batch_chunk(b, bs.X, bs.steps, chunk_steps, n_total, dt, bs.save_every, bs.W, bs.M,
+                        bs.code, bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved,
+                        bs.EP[b])
+
+    # The pool hands scenarios to threads one at a time (not in equal blocks up front): a
+    # scenario that fails early frees its thread for the others.
+    with ThreadPoolExecutor(max_workers=used) as pool:
         while np.any((bs.code == OK) & (bs.steps < n_total)):
             if stop is not None and stop():
                 interrupted = True
                 break
-            run_batch_chunk(bs.X, bs.steps, chunk_steps, n_total, dt, bs.save_every, bs.W, bs.M,
-                            bs.code, bs.agent, bs.axis, bs.t_event, bs.active, bs.rec,
-                            bs.n_saved, bs.EP)
+            running = np.flatnonzero((bs.code == OK) & (bs.steps < n_total))
+            list(pool.map(advance, running.tolist()))
             if progress is not None:
                 running = (bs.code == OK) & (bs.steps < n_total)
                 progress((bs.steps[running].min() if running.any() else n_total) * dt,
                          n_total * dt)
-    finally:
-        numba.set_parallel_chunksize(old_chunk)
-        numba.set_num_threads(old_threads)
     return used, interrupted
 
 

@@ -51,7 +51,7 @@ import numpy as np
 import pytest
 
 import flotilla
-from flotilla.engine.layout import State, prepare, state_size, unpack
+from flotilla.engine.layout import VSP_P, State, prepare, state_size, unpack
 from flotilla.engine.loop import initial_state, integrate
 from flotilla.engine.step import advance, evaluate, new_work, rhs
 from flotilla.params import METHODS, method_params
@@ -426,7 +426,7 @@ def test_rk4_step_matches_twin(base_params, name, method):
         _close((ep.mass[:, None] * ws.acc).T, out_t["control"], f"{where} new control",
                tag="step")
         _close(ws.f_hat.T, out_t["f_estimate"], f"{where} new f_estimate", tag="step")
-        _close(ws.dv[0, 3:5].T, out_t["tau"], f"{where} new tau", tag="step")
+        _close(ws.dv[0, VSP_P:VSP_P + 2].T, out_t["tau"], f"{where} new tau", tag="step")
         _close(ws.phi[0], out_t["phi"], f"{where} new phi", tag="step",
                per_axis=False)
 

@@ -53,14 +53,13 @@ class State(NamedTuple):
 #: Integral columns of ``State.integrals`` (units m s, m s^2, m/s, m: the norms mix axes).
 INTEGRALS = ("tracking_iae", "tracking_itae", "learning_iae", "learning_itae")
 
-#: Rows of the vehicle block (NV, N) of a step: the per-agent state the RK4 stages carry.
-POSE = slice(0, 3)
-NU = slice(3, 6)
-NU_E = slice(6, 9)
-NU_G = slice(9, 12)
-NU_HAT = slice(12, 15)
-INTEG = slice(15, 19)
-NV = 19
+#: First rows of the fields of the vehicle block (NV, N) of a step, the per-agent state the
+#: RK4 stages carry: pose, nu, nu_e, nu_g, nu_hat (3 rows each), the integrals (4 rows).
+POSE, NU, NU_E, NU_G, NU_HAT, INTEG, NV = 0, 3, 6, 9, 12, 15, 19
+#: Rows of the VSP block (5, N): q (2 rows), psi_d, p (2 rows). Rows VSP_Q..VSP_Q + 3 are
+#: eta_d = [q, psi_d]; in the block's derivative the same rows hold [p, psi_d_dot] = eta_d_dot
+#: and rows VSP_P..VSP_P + 2 hold tau.
+VSP_Q, VSP_PSI, VSP_P, NVSP = 0, 2, 3, 5
 
 
 @jit
@@ -107,13 +106,13 @@ def load_vehicles(s, y):
     """The vehicle block y (NV, N) from the State views s (rows: module constants)."""
     for i in range(s.pose.shape[0]):
         for a in range(3):
-            y[a, i] = s.pose[i, a]
-            y[3 + a, i] = s.velocity[i, a]
-            y[6 + a, i] = s.nu_e[i, a]
-            y[9 + a, i] = s.nu_g[i, a]
-            y[12 + a, i] = s.nu_hat[i, a]
+            y[POSE + a, i] = s.pose[i, a]
+            y[NU + a, i] = s.velocity[i, a]
+            y[NU_E + a, i] = s.nu_e[i, a]
+            y[NU_G + a, i] = s.nu_g[i, a]
+            y[NU_HAT + a, i] = s.nu_hat[i, a]
         for a in range(4):
-            y[15 + a, i] = s.integrals[i, a]
+            y[INTEG + a, i] = s.integrals[i, a]
 
 
 @jit
@@ -121,13 +120,13 @@ def store_vehicles(y, s):
     """Write the vehicle block y (NV, N) into the State views s."""
     for i in range(s.pose.shape[0]):
         for a in range(3):
-            s.pose[i, a] = y[a, i]
-            s.velocity[i, a] = y[3 + a, i]
-            s.nu_e[i, a] = y[6 + a, i]
-            s.nu_g[i, a] = y[9 + a, i]
-            s.nu_hat[i, a] = y[12 + a, i]
+            s.pose[i, a] = y[POSE + a, i]
+            s.velocity[i, a] = y[NU + a, i]
+            s.nu_e[i, a] = y[NU_E + a, i]
+            s.nu_g[i, a] = y[NU_G + a, i]
+            s.nu_hat[i, a] = y[NU_HAT + a, i]
         for a in range(4):
-            s.integrals[i, a] = y[15 + a, i]
+            s.integrals[i, a] = y[INTEG + a, i]
 
 
 @jit
@@ -314,4 +313,5 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
            "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "KIND_NAMES",
-           "AXES", "CELL_MIN", "NV"]
+           "AXES", "CELL_MIN", "POSE", "NU", "NU_E", "NU_G", "NU_HAT", "INTEG", "NV", "VSP_Q",
+           "VSP_PSI", "VSP_P", "NVSP"]

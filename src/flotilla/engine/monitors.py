@@ -26,7 +26,7 @@ import numpy as np
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells
 from ..vmath import jit
-from .layout import DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_STALLED, unpack
+from .layout import DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI, VSP_STALLED, unpack
 
 
 @jit
@@ -180,7 +180,7 @@ def check(t, x, dt, ep, w, mon, ws):
     if code != OK:
         return code, i, k, False
     distance_monitors(t, s, ep.obstacles, ep.use_cells, ws.rep, ws.cells, mon)
-    stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, 2], w, mon)
+    stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, VSP_PSI], w, mon)
     if stalled >= 0 and w.stall_ends_run:
         return VSP_STALLED, stalled, -1, active
     return OK, -1, -1, active

@@ -36,8 +36,8 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
 from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vmath import cos_sin, jit, jit_stage
-from .layout import (NV, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps,
-                     unpack)
+from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, VSP_P, VSP_PSI, VSP_Q,
+                     empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
 #: Sub-steps of a step re-integrated after it turned the state non-finite (engine.loop).
 SUBSTEPS = 16
@@ -82,7 +82,7 @@ def new_work(ep, dt):
     n_p = ep.centres.shape[0]
     z3 = np.zeros((3, n))
     leak = ep.lam * ep.k4
-    return Work(np.zeros((4, 5, n)), np.zeros((4, 5, n)), np.zeros((2, n)), np.zeros((NV, n)),
+    return Work(np.zeros((4, NVSP, n)), np.zeros((4, NVSP, n)), np.zeros((2, n)), np.zeros((NV, n)),
                 np.zeros((NV, n)), np.zeros((4, NV, n)), np.zeros(n), np.zeros(n), z3.copy(),
                 z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy(),
                 z3.copy(), np.zeros((4, ep.axis_u.shape[0], n)),
@@ -98,12 +98,13 @@ def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
     v = ws.vs[s]
     d = ws.dv[s]
-    vsp_input(t, v[0:2], v[3:5], ep.slot_offset, ep.ref_position, ep.ref_velocity,
-              ep.obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy, ep.saddle_gain,
-              ep.cos_saddle, ep.use_cells, ws.rep, ws.cells, d[3:5], d[2])
-    for a in range(2):
+    vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
+              ep.ref_velocity, ep.obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy,
+              ep.saddle_gain, ep.cos_saddle, ep.use_cells, ws.rep, ws.cells, d[VSP_P:VSP_P + 2],
+              d[VSP_PSI])
+    for a in range(2):  # q_dot = p
         for i in range(v.shape[1]):
-            d[a, i] = v[3 + a, i]
+            d[VSP_Q + a, i] = v[VSP_P + a, i]
 
 
 @jit_stage
@@ -144,28 +145,29 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
     (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
     Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws."""
-    pose = y[0:3]
-    nu = y[3:6]
+    pose = y[POSE:POSE + 3]
+    nu = y[NU:NU + 3]
     k = ws.kk[s]
     v = ws.vs[s]
     cos_sin(pose[2], ws.cos, ws.sin)
-    tracking_error(pose, v[0:3], ws.e)  # eq. 18
+    tracking_error(pose, v[VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
     transformed_error(ws.e, m, ws.z, ws.h_inv)  # eqs. 22, 48
-    virtual_control(ws.cos, ws.sin, ws.dv[s, 0:3], ws.e, ws.z, ws.h_inv, m, m_dot, ep.k1,
-                    ep.kc1, ep.kr, ws.nu_c)  # eq. 49
-    nu_f = k[6:9]  # nu_e_dot = nu_f
-    levant(y[6:9], y[9:12], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f, k[9:12])  # eq. 51
+    virtual_control(ws.cos, ws.sin, ws.dv[s, VSP_Q:VSP_Q + 3], ws.e, ws.z, ws.h_inv, m, m_dot,
+                    ep.k1, ep.kc1, ep.kr, ws.nu_c)  # eq. 49, eta_d_dot = [p, psi_d_dot]
+    nu_f = k[NU_E:NU_E + 3]  # nu_e_dot = nu_f
+    levant(y[NU_E:NU_E + 3], y[NU_G:NU_G + 3], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f,
+           k[NU_G:NU_G + 3])  # eq. 51
     stage_features(s, nu, ep, ws)  # eq. 7
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
     control_law(nu, ws.nu_c, ws.f_hat, nu_f, ws.cos, ws.sin, ws.z, ws.h_inv, ep.k2, ep.kc2,
                 ep.kr, ws.e2, ws.acc)  # eq. 50
-    kinematics(nu, ws.cos, ws.sin, k[0:3])  # eq. 41
+    kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
     uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
-    dynamics(ws.f, ws.acc, k[3:6])  # eq. 41
-    prediction_error(nu, y[12:15], ws.chi)  # eq. 52
-    spem(ws.f_hat, ws.acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[12:15])  # eq. 53
+    dynamics(ws.f, ws.acc, k[NU:NU + 3])  # eq. 41
+    prediction_error(nu, y[NU_HAT:NU_HAT + 3], ws.chi)  # eq. 52
+    spem(ws.f_hat, ws.acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
     learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
-    index_rates(t, ws.e, ws.f, ws.f_hat, k[15:19])
+    index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
 
 
 @jit
@@ -176,7 +178,7 @@ def evaluate(t, x, ep, ws):
     s = unpack(x, n, ep.centres.shape[0])
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     v = ws.vs[first]
-    load_vsps(s, v[0:2], v[3:5], v[2])
+    load_vsps(s, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI])
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
@@ -197,7 +199,7 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
         vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
     rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
     v = ws.vs[0]
-    store_vsps(v[0:2], v[3:5], v[2], s_new)
+    store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
     for s in range(1, 4):
         rk4_stage(ws.y, ws.kk[s - 1], RK4_NODES[s] * h, ws.ys)
         ts = t + RK4_NODES[s] * h
@@ -247,17 +249,17 @@ def rhs(t, x, ep):
     k = ws.kk[0]
     d = ws.dv[0]
     store_vehicles(k, ds)
-    store_vsps(d[0:2], d[3:5], d[2], ds)
+    store_vsps(d[VSP_Q:VSP_Q + 2], d[VSP_P:VSP_P + 2], d[VSP_PSI], ds)
     weight_rate(s.weights, ws.phi[0], ws.g[0], ep.lam, ep.k4, ds.weights)
     m, _ = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     mu = np.empty((3, n))
     for a in range(3):
         for i in range(n):
             mu[a, i] = ep.mass[a] * ws.acc[a, i]
-    eta_d = ws.vs[0, 0:3].T.copy()
-    out = Outputs(d[3:5].T.copy(), d[2].copy(), eta_d, ws.e.T.copy(), m, ws.nu_c.T.copy(),
-                  k[6:9].T.copy(), ws.e2.T.copy(), mu.T.copy(), ws.f.T.copy(), ws.f_hat.T.copy(),
-                  ws.chi.T.copy())
+    eta_d = ws.vs[0, VSP_Q:VSP_Q + 3].T.copy()
+    out = Outputs(d[VSP_P:VSP_P + 2].T.copy(), d[VSP_PSI].copy(), eta_d, ws.e.T.copy(), m,
+                  ws.nu_c.T.copy(), k[NU_E:NU_E + 3].T.copy(), ws.e2.T.copy(), mu.T.copy(),
+                  ws.f.T.copy(), ws.f_hat.T.copy(), ws.chi.T.copy())
     return x_dot, out
 
 

@@ -80,16 +80,46 @@ class Result:
                 f"agents={m['n_agents']}, simulated_time={m['simulated_time']:g} s)")
 
 
+def _umask() -> int:
+    """The process's file-mode creation mask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    """Write ``path`` through ``write(tmp)`` into a temporary file beside it, then rename: a
+    crash of the process never leaves a truncated file. The file gets the mode a new file
+    gets under the umask (0644 under 022; ``mkstemp`` alone would leave 0600), and the file
+    and its folder are fsynced before and after the rename, so a crash of the machine does
+    not lose it either."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _fsync_dir(folder: Path) -> None:
+    """fsync a folder (its entry of a renamed file); a no-op where folders cannot be opened."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,

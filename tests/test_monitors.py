@@ -686,3 +686,31 @@ def test_stalled_run_monitors_match_its_record(runs):
     test_min_inter_agent_distance_pair_and_time(r)
     test_rbf_grid_exit_time(r)
     test_max_heading_rate_demand(r)
+
+
+def test_extend_runs_merges_across_chunks():
+    """The loop summarises its per-step obstacle flags chunk by chunk (memory does not grow with
+    the number of steps): runs that touch across a chunk boundary merge, others do not, and
+    the windows are the same as from all the flags at once."""
+    from flotilla.engine.monitors import extend_runs
+    from flotilla.metrics import windows
+
+    rng = np.random.default_rng(12)
+    flags = rng.random(5000) < 0.3
+    flags[1999:2002] = True  # a run across the boundary at 2000
+    whole: list = []
+    extend_runs(whole, flags, 0)
+    chunked: list = []
+    for k0 in range(0, 5000, 1000):
+        extend_runs(chunked, flags[k0:k0 + 1000], k0)
+    assert chunked == whole
+    assert any(first < 2000 <= last for first, last in whole)
+    # every run is maximal and matches the flags
+    mask = np.zeros(5000, bool)
+    for first, last in whole:
+        assert flags[first:last + 1].all()
+        assert first == 0 or not flags[first - 1]
+        assert last == 4999 or not flags[last + 1]
+        mask[first:last + 1] = True
+    assert np.array_equal(mask, flags)
+    assert windows([[0, 3], [7, 7]], 0.01) == [[0.0, 0.03], [0.07, 0.07]]

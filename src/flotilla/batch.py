@@ -41,6 +41,7 @@ from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
 from .engine.layout import OK, Monitor, Record, new_monitor, prepare, unpack
 from .engine.loop import RawRun, failure_event, initial_record, initial_state, run_chunk
+from .engine.monitors import extend_runs
 
 #: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
 #: failure fields); list-valued metrics stay in ``metrics.json``.
@@ -127,12 +128,12 @@ def copy_sample(rec, b, j, r, i):
 @njit(cache=True)
 def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
            t_event, active, rec, n_saved):
-    """Write what one chunk of scenario b returned (state, step count, obstacle flags, the
-    samples on the save grid, the event) into the batch arrays."""
+    """Write what one chunk of scenario b returned (state, step count, the chunk's obstacle
+    flags, the samples on the save grid, the event) into the batch arrays."""
     cap = rec.time.shape[1]
     X[b, :] = x
     steps[b] = k0 + done
-    active[b, k0 + 1:k0 + 1 + done] = act
+    active[b, :done] = act
     m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
     j0 = n_saved[b]
     for i in range(min(m, cap - j0)):
@@ -151,8 +152,9 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
     to n_steps RK4 steps from its own step count, without the GIL (a thread of the pool).
 
     Mutates row b of X (B, S) states, steps (B,), the stacked monitors M, the event arrays
-    code, agent, axis, t_event (B,), active (B, n_total + 1) obstacle flags (index k: time
-    k dt), and rec (a Record with arrays (B, n_grid, ...)) with n_saved (B,) samples each.
+    code, agent, axis, t_event (B,), active (B, chunk) the chunk's obstacle flags (index j:
+    the state after step k0 + j + 1), and rec (a Record with arrays (B, n_grid, ...)) with
+    n_saved (B,) samples each.
     ``ep`` is the scenario's :class:`~flotilla.engine.layout.EngineParams`. Only samples on the
     save grid (step index a multiple of save_every) are kept; the extra last-good-state sample
     that :func:`~flotilla.engine.loop.run_chunk` appends after a failure is not.
@@ -411,7 +413,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     _common(scs, "simulation.save_interval")
     pws = [s.params() for s in scs]
     inis = [s.initial() for s in scs]
-    bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record)
+    bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record, chunk_steps)
     used, interrupted = _run_batch(bs, dt, chunk_steps, threads, progress, stop)
     wall = _time.perf_counter() - start
     metrics, failures = _batch_metrics(bs, scs, pws, seeds, dt, wall, interrupted, __version__)
@@ -437,7 +439,8 @@ class _Batch(NamedTuple):
     agent: np.ndarray
     axis: np.ndarray
     t_event: np.ndarray
-    active: np.ndarray  #: (B, n_total + 1) obstacle flags, index k at time k dt
+    active: np.ndarray  #: (B, chunk_steps) obstacle flags of the last chunk of each scenario
+    runs: list  #: per scenario, [[first, last], ...] step runs with those flags set
     rec: Record  #: arrays (B, n_grid, ...)
     n_saved: np.ndarray
     EP: list  #: EngineParams of each scenario
@@ -445,7 +448,8 @@ class _Batch(NamedTuple):
     save_every: int
 
 
-def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool) -> _Batch:
+def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool,
+                 chunk_steps: int) -> _Batch:
     """Initial states, stacked monitors and the record of B scenarios, each observed at t = 0."""
     sources = [s.source for s in scs]
     stack_params([pw[0] for pw in pws], sources)  # refuses scenarios of different shapes
@@ -465,12 +469,12 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool) -> _Batc
     rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
                    for r0 in [_empty_record(n)] for f in Record._fields])
     bs = _Batch(X, np.zeros(B, np.int64), W, M, np.zeros(B, np.int64), np.full(B, -1, np.int64),
-                np.full(B, -1, np.int64), np.zeros(B), np.zeros((B, n_total + 1), np.bool_), rec,
-                np.zeros(B, np.int64), EP, n_total, save_every)
+                np.full(B, -1, np.int64), np.zeros(B), np.zeros((B, max(chunk_steps, 1)), np.bool_),
+                [[] for _ in range(B)], rec, np.zeros(B, np.int64), EP, n_total, save_every)
     for b in range(B):
         c, a, ax, act0, r0 = initial_record(X[b], EP[b], _at(W, b), _at(M, b))
         bs.code[b], bs.agent[b], bs.axis[b] = c, a, ax
-        bs.active[b, 0] = act0
+        extend_runs(bs.runs[b], [act0], 0)
         if record:
             for f in Record._fields:
                 getattr(rec, f)[b, 0] = getattr(r0, f)[0]
@@ -500,7 +504,10 @@ def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop)
                 interrupted = True
                 break
             running = np.flatnonzero((bs.code == OK) & (bs.steps < n_total))
+            before = bs.steps.copy()
             list(pool.map(advance, running.tolist()))
+            for b in running:
+                extend_runs(bs.runs[b], bs.active[b, :bs.steps[b] - before[b]], before[b] + 1)
             if progress is not None:
                 running = (bs.code == OK) & (bs.steps < n_total)
                 progress((bs.steps[running].min() if running.any() else n_total) * dt,
@@ -521,7 +528,7 @@ def _batch_metrics(bs: _Batch, scs, pws, seeds, dt, wall, interrupted, version):
         k = int(bs.steps[b])
         recb = Record(*[f[b, :bs.n_saved[b]] for f in bs.rec])
         integrals = unpack(bs.X[b], s.n_agents, p.rbf_centres.shape[0]).integrals.copy()
-        raw = RawRun(recb, _at(bs.M, b), bs.active[b, :k + 1], failure, k, wall, bs.X[b],
+        raw = RawRun(recb, _at(bs.M, b), bs.runs[b], failure, k, wall, bs.X[b],
                      integrals)
         status = ("failed" if failure is not None else
                   "interrupted" if interrupted and k < bs.n_total else "completed")

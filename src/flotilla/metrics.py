@@ -23,16 +23,9 @@ def _finite_or_none(x):
     return x if math.isfinite(x) else None
 
 
-def windows(active: np.ndarray, dt: float) -> list[list[float]]:
-    """[[t0, t1], ...] of the runs of True in ``active`` (index k: the state at time k dt)."""
-    out = []
-    if active.size == 0:
-        return out
-    a = np.concatenate([[False], active.astype(bool), [False]])
-    edges = np.flatnonzero(np.diff(a.astype(np.int8)))
-    for start, stop in zip(edges[::2], edges[1::2]):
-        out.append([round(float(start * dt), 10), round(float((stop - 1) * dt), 10)])
-    return out
+def windows(runs: list, dt: float) -> list[list[float]]:
+    """[[t0, t1], ...] of step-index runs [[first, last], ...] (state k at time k dt)."""
+    return [[round(first * dt, 10), round(last * dt, 10)] for first, last in runs]
 
 
 def compute(raw, scenario, p, dt: float, status: str) -> dict:
@@ -86,7 +79,7 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         "min_inter_agent_pair": ([int(mon.min_pair_agents[0]) + 1, int(mon.min_pair_agents[1]) + 1]
                                  if n > 1 else None),
         "min_inter_agent_time": float(mon.min_pair_time[0]) if n > 1 else None,
-        "obstacle_windows": windows(raw.active_steps, dt),
+        "obstacle_windows": windows(raw.active_runs, dt),
         "tracking_iae": [float(x) for x in iae],
         "tracking_itae": [float(x) for x in final_integrals[:, 1]],
         "learning_iae": [float(x) for x in final_integrals[:, 2]],

@@ -28,7 +28,8 @@ from ..vmath import jit
 from .layout import (AXES, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
                      new_record, prepare, truncate, unpack)
-from .monitors import all_finite, check, closest_to_funnel, first_nonfinite_agent, observe
+from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
+                       observe)
 from .step import SUBSTEPS, advance, evaluate, new_work
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
@@ -210,8 +211,9 @@ def failure_event(code: int, agent: int, axis: int, t: float) -> FailureEvent:
 class RawRun(NamedTuple):
     record: Record
     monitor: Monitor
-    #: bool per state 0..n, index k at time k dt: some VSP's obstacle repulsion is active
-    active_steps: np.ndarray
+    #: [[first, last], ...] runs of step indices (state k at time k dt) during which some VSP's
+    #: obstacle repulsion is active
+    active_runs: list
     failure: FailureEvent | None
     steps: int
     wall_time_s: float
@@ -239,7 +241,8 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
     code, agent, axis, act0, rec0 = initial_record(x0, ep, w, mon)
     records = [rec0]
-    actives = [np.array([act0])]
+    runs: list = []
+    extend_runs(runs, [act0], 0)
     failure = None
     x = x0
     k = 0
@@ -262,15 +265,14 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
         x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, ep, w,
                                                                mon)
         records.append(rec)
-        actives.append(act)
+        extend_runs(runs, act, k + 1)
         k += done
         if progress is not None:
             progress(k * dt, n_total * dt)
         if code != OK:
             failure = failure_event(code, agent, axis, t_ev)
-    active = np.concatenate(actives)
     integrals = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]).integrals.copy()
-    return RawRun(concat_records(records), mon, active, failure, k, _time.perf_counter() - start,
+    return RawRun(concat_records(records), mon, runs, failure, k, _time.perf_counter() - start,
                   x, integrals, interrupted, p)
 
 

@@ -195,4 +195,23 @@ def observe(t, x, dt, ep, w, mon, ws):
     return check(t, x, dt, ep, w, mon, ws)
 
 
-__all__ = ["all_finite", "first_nonfinite_agent", "check", "observe", "closest_to_funnel"]
+def extend_runs(runs: list, flags, k0: int) -> None:
+    """Append the runs of True in ``flags`` (flags[j]: the state at step k0 + j) to ``runs``
+    ([first, last] step indices, in order), merging with the last run where they touch. The
+    loop summarises its per-step flags chunk by chunk this way, so memory does not grow with
+    the number of steps."""
+    f = np.asarray(flags, dtype=bool)
+    if f.size == 0:
+        return
+    a = np.concatenate([[False], f, [False]])
+    edges = np.flatnonzero(np.diff(a.astype(np.int8)))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        first, last = k0 + int(start), k0 + int(stop) - 1
+        if runs and runs[-1][1] == first - 1:
+            runs[-1][1] = last
+        else:
+            runs.append([first, last])
+
+
+__all__ = ["extend_runs", "all_finite", "first_nonfinite_agent", "check", "observe",
+           "closest_to_funnel"]

@@ -29,7 +29,7 @@ def windows(runs: list, dt: float) -> list[list[float]]:
 
 
 def compute(raw, scenario, p, dt: float, status: str) -> dict:
-    """metrics.json content for a :class:`~flotilla.simulate.RawRun`."""
+    """metrics.json content for a :class:`~flotilla.engine.loop.RawRun`."""
     mon = raw.monitor
     rec = raw.record
     n = p.offsets.shape[0]

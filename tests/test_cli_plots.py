@@ -104,3 +104,27 @@ def test_frame_indices():
     idx = frame_indices(t, fps=2, speed=2)  # one frame per simulated second
     np.testing.assert_allclose(t[idx], np.arange(0, 10.01, 1.0), atol=1e-9)
     assert frame_indices(np.zeros(0), 1, 1).size == 0
+
+
+def test_compile_notice_only_when_compiling(monkeypatch, capsys):
+    """The first-run line appears when the engine is not compiled and the first chunk is slow,
+    never when it is compiled (a slow chunk of a large fleet is not a compile) or fast."""
+    import time
+
+    from flotilla import cli
+
+    monkeypatch.setattr(cli, "_compiled", lambda batch=False: False)
+    notice = cli._CompileNotice(False, delay=0.05)
+    time.sleep(0.3)
+    notice.first()
+    assert "compiling the simulator" in capsys.readouterr().err
+    notice = cli._CompileNotice(False, delay=0.2)
+    notice.first()  # the first chunk came back in time
+    time.sleep(0.3)
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(cli, "_compiled", lambda batch=False: True)
+    notice = cli._CompileNotice(False, delay=0.05)
+    time.sleep(0.2)
+    notice.first()
+    assert capsys.readouterr().err == ""
+    assert cli._CompileNotice(True, delay=0.0)._timer is None  # --quiet

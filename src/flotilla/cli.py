@@ -63,15 +63,33 @@ def _progress(quiet: bool, total: float, label: str):
     return update, bar.close
 
 
-class _CompileNotice:
-    """Says so on stderr when the first chunk of a run takes longer than ``delay`` seconds: that
-    is Numba compiling the engine into its on-disk cache (a first run after installing; later
-    runs load it in well under a second). ``first()`` marks the first chunk as done."""
+def _compiled(batch: bool = False) -> bool:
+    """Whether the engine's compiled code is loaded in this process or in Numba's on-disk cache
+    (an index written for the current sources may still be refreshed, which Numba decides)."""
+    try:
+        from .engine.loop import run_chunk
 
-    def __init__(self, quiet: bool, delay: float = 1.5):
+        functions = [run_chunk]
+        if batch:
+            from .batch import run_batch_chunk
+
+            functions.append(run_batch_chunk)
+        return all(f.signatures or os.path.exists(f._cache._cache_file._index_path)
+                   for f in functions)
+    except Exception:  # a Numba without these internals: say nothing rather than guess
+        return True
+
+
+class _CompileNotice:
+    """Says so on stderr when the engine has to be compiled (no compiled code in this process
+    or in the on-disk cache: a first run after installing) and the first chunk of the run has
+    not finished after ``delay`` seconds. ``first()`` marks the first chunk as done."""
+
+    def __init__(self, quiet: bool, delay: float = 1.5, batch: bool = False):
         import threading
 
-        self._timer = None if quiet else threading.Timer(delay, self._say)
+        self._timer = (None if quiet or _compiled(batch) else
+                       threading.Timer(delay, self._say))
         if self._timer is not None:
             self._timer.daemon = True
             self._timer.start()
@@ -166,7 +184,7 @@ def _run_seeds(args, scenario, method) -> int:
     _claim([out], args.force)
     label = f"{scenario.name} {method} x{len(seeds)}"
     update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
-    notice = _CompileNotice(args.quiet)
+    notice = _CompileNotice(args.quiet, batch=True)
     try:
         with StopRequest() as stop:
             batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,

@@ -124,7 +124,7 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
     rec = new_record(n_save + 1, n)
     active = np.zeros(n_steps, np.bool_)
     xb = np.empty_like(x)
-    jj = 0
+    jj = np.int64(0)  # not a literal 0: that would compile store and truncate twice
     for step in range(n_steps):
         k = k0 + step
         t = k * dt

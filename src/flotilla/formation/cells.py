@@ -131,8 +131,8 @@ def closest_pair_cells(pos, radius, cl):
     start = cl.start
     order = cl.order
     bd = np.inf
-    bi = 0
-    bj = 0
+    bi = np.int64(0)  # not literal 0s: they would compile better_pair twice
+    bj = np.int64(0)
     for cy in range(ny):
         for cx in range(nx):
             c = cy * nx + cx

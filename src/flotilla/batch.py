@@ -1,4 +1,4 @@
-"""Batches: many scenarios of one shape in one compiled call, parallel over cores.
+"""Batches: many scenarios of one shape in one call, parallel over cores.
 
 :func:`simulate_batch` runs B scenarios that share their shape (number of agents, obstacles
 and RBF nodes, dt, duration, save interval) and may differ in every value (initial poses,
@@ -365,7 +365,7 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                    progress: Callable[[float, float], None] | None = None,
                    chunk_steps: int = 2000,
                    stop: Callable[[], bool] | None = None) -> BatchResult:
-    """Run many scenarios of one shape in one compiled call, parallel over cores.
+    """Run many scenarios of one shape in one call, parallel over cores.
 
     Parameters
     ----------

@@ -2,9 +2,10 @@
 
 Every compiled function of flotilla is built with :data:`jit` (``cache=True``, float64, NumPy's
 error model: a division by zero gives inf or NaN, as array arithmetic does, with no zero test
-per division). The one exception is :data:`jit_sum`, which adds reassociation to the few
-reductions (dot products over the RBF nodes) that need it to vectorise; nothing else is
-compiled with any fast-math flag.
+per division), or with the same options and Numba-level inlining (:data:`jit_stage`, and the
+scalar functions here). The one exception is :data:`jit_sum`, which adds reassociation and
+multiply-add contraction to the few reductions (dot products over the RBF nodes) that need
+them to vectorise; nothing else is compiled with any fast-math flag.
 
 The functions below replace libm calls inside the loops over agents: a call to the C library
 stops LLVM from vectorising a loop (the pip llvmlite ships no vector math library), while
@@ -51,7 +52,8 @@ from numba.np.arrayobj import make_array, populate_array
 
 #: The one set of compile options of the compiled core.
 jit = njit(cache=True, error_model="numpy")
-#: :data:`jit` plus reassociation, for the dot products over the RBF nodes only.
+#: :data:`jit` plus reassociation and multiply-add contraction, for the dot products over the
+#: RBF nodes only (learning.composite.network_output).
 jit_sum = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
 #: For the stage functions of the engine's step (engine.step): inlined into the step at the
 #: Numba level, so the dozens of arrays of the work and parameter tuples they receive are not

@@ -19,8 +19,7 @@ plain formula, the NumPy twin (tests/twin.py) or a hand expectation:
 Tolerances: where only the order of a floating-point sum changes, a few roundings of the
 result (~1e-16 relative each), with a stated margin; where the elementary functions differ
 (vmath against libm), the argument of tests/test_twin_compare.py (``RTOL`` = 1e-12 with a
-floor of 1e-12 times the component's largest magnitude, measured ~1e-15). ``pytest -s``
-prints the measured worst cases (test_zz_report).
+floor of 1e-12 times the component's largest magnitude, measured ~1e-15).
 """
 
 from __future__ import annotations
@@ -49,14 +48,6 @@ import twin  # noqa: E402
 from test_runs import SMALL, small  # noqa: E402
 from test_twin_compare import (SMALL_FLEET, SMALL_FLEET_PRINTED, _close,  # noqa: E402
                                compare_rhs, random_state, to_twin)
-
-#: Largest measured differences of this module.
-WORST: dict[str, float] = {}
-
-
-def _note(key, value):
-    WORST[key] = max(WORST.get(key, 0.0), float(value))
-
 
 def _params(text):
     if text is None:
@@ -152,7 +143,6 @@ def test_separable_features_equal_direct_and_eq7(params):
             # On a node the feature is exactly 1/sqrt(2 pi J) (exp(0) = 1, both forms).
             for i, j in enumerate([0, 40 % len(p.rbf_centres), len(p.rbf_centres) - 1]):
                 assert direct[i, j] == 1.0 / np.sqrt(2.0 * np.pi * width)
-    _note("features vs eq. 7 (A <= 50)", worst)
     assert worst < 1e-13
 
 
@@ -225,7 +215,6 @@ def test_direct_path_rk4_step_matches_twin_and_separable(params, name, method):
         for r in (1, 2):
             dots = np.einsum("ip,ip->i", ws.phi[r], ws.phi[3])
             np.testing.assert_allclose(ws.dots[r], dots, rtol=1e-13, atol=0.0)
-            _note(f"feature dots sep={sep}", np.max(np.abs(ws.dots[r] / dots - 1.0)))
     a, b = to_twin(steps[True], p), to_twin(steps[False], p)
     for key in State._fields:
         _close(a[key], b[key], f"sep vs direct step {key}", tag="engine sep-direct")
@@ -258,7 +247,6 @@ def test_weight_coefficients_are_rk4_of_the_linear_law():
             np.testing.assert_allclose(got, stages[s], rtol=1e-14, atol=1e-14)
         got = wc[20] * w0 + sum(wc[21 + r] * a[r] for r in range(4))
         np.testing.assert_allclose(got, end, rtol=1e-14, atol=1e-14)
-        _note("weight closed form vs RK4", np.max(np.abs(got - end)))
 
 
 def test_weight_coefficients_without_leak_are_the_rk4_tableau():
@@ -326,7 +314,6 @@ def test_cell_list_equals_all_pairs(n):
     # The same pair terms summed in another order (cells vs index order): a few neighbours
     # per agent, roundings of ~1e-16 each; 1e-13 leaves a factor of ~10 or more.
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
-    _note("repulsion cells vs all pairs", np.max(np.abs(got - want)) / np.abs(want).max())
     assert np.any(want[:, 3] != 0.0)
     # Closest pair: d = 0 of the coincident pair, then without it.
     assert closest_pair_cells(q, r, cl) == closest_pair_all(q) == (0.0, 0, 1)

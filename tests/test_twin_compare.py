@@ -32,8 +32,8 @@ for the states built here, errors kept at most half the funnel width). So every 
 compared with ``rtol = 1e-12`` *and* an absolute floor of ``1e-12`` times the largest
 magnitude in that array, which absorbs the cancellation in the small components of an array
 whose scale is set by its large ones; the magnitude is taken per component of the last axis
-(x, y and psi apart; see :func:`_close`). Measured (``pytest -s`` prints the worst per field
-in ``test_zz_report``): per evaluation <= 1.2e-15 of the component's scale in every field
+(x, y and psi apart; see :func:`_close`, which returns the largest scaled difference).
+Measured on 2026-12-15: per evaluation <= 1.2e-15 of the component's scale in every field
 but nu_g (8e-15: nu_g_dot = -kb tanh(nu_g - nu_f) is only as accurate as its argument, the
 difference of nu_g and nu_f = nu_g + (Levant term), which cancels where the Levant term is
 small against nu_g); per RK4 step <= 1e-15 in the state. A real formula difference (a sign,
@@ -108,10 +108,6 @@ width = 0.7
 # The same fleet with the printed law (saddle remedy off) and a different funnel.
 SMALL_FLEET_PRINTED = (SMALL_FLEET.replace('saddle_remedy = "tangential"', 'saddle_remedy = "none"')
                        + "\n[funnel]\namplitude = 4.0\ndecay = 0.2\nfloor = 0.5\n")
-
-#: Largest scaled difference seen per (comparison, field).
-WORST: dict[str, float] = {}
-
 
 def paper_params():
     p, _ = flotilla.load_scenario("paper").params()
@@ -285,14 +281,11 @@ def _close(a, b, what, rtol=RTOL, tag="rhs", per_axis=True):
     err = np.abs(a - b)
     bad = err > rtol * np.abs(b) + rtol * scale
     if np.any(bad):
-        raise AssertionError(f"{what}: {int(bad.sum())} of {b.size} entries differ by more "
+        raise AssertionError(f"{tag}: {what}: {int(bad.sum())} of {b.size} entries differ by more "
                              f"than rtol = {rtol:g} (+ floor); largest |a - b| / scale = "
                              f"{float(np.max(err / np.where(scale > 0, scale, 1.0))):.3e}\n"
                              f"a = {a}\nb = {b}")
-    diff = float(np.max(err / np.where(scale > 0, scale, 1.0)))
-    key = f"{tag} {what.split()[-1]}"
-    WORST[key] = max(WORST.get(key, 0.0), diff)
-    return diff
+    return float(np.max(err / np.where(scale > 0, scale, 1.0)))
 
 
 def compare_rhs(t, x, p, where, ep=None):

@@ -18,7 +18,6 @@ from decimal import Decimal, localcontext
 from fractions import Fraction
 
 import numpy as np
-import pytest
 from numba import njit
 
 from flotilla import vmath as vm

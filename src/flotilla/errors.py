@@ -110,12 +110,3 @@ class ResultError(FlotillaError, ValueError):
         self.path = str(path)
         super().__init__(f"{path}: {problem}")
 
-
-class ArgumentError(FlotillaError, ValueError):
-    """A bad argument to a library function (not a scenario value): names it, its value and
-    what is allowed."""
-
-    def __init__(self, name: str, value: object, allowed: str):
-        self.name = name
-        self.value = value
-        super().__init__(f"{name} = {value!r}: {allowed}")

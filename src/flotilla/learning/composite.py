@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vmath import flat, jit, jit_sum, sig
+from ..vmath import flat, fma, jit, jit_sum, sig
 
 
 @jit
@@ -160,10 +160,11 @@ def weight_update(weights, new_weights, phi, g, wc, lam):
             c1 = wc[22] * lam * g[1, a, i]
             c2 = wc[23] * lam * g[2, a, i]
             c3 = wc[24] * lam * g[3, a, i]
-            for j in range(weights.shape[2]):
-                new_weights[i, a, j] = (alpha * weights[i, a, j] + phi[0, i, j] * c0
-                                        + phi[1, i, j] * c1 + phi[2, i, j] * c2
-                                        + phi[3, i, j] * c3)
+            for j in range(weights.shape[2]):  # fused multiply-adds (vmath.fma): 5 flops, not 9
+                w = fma(phi[0, i, j], c0, alpha * weights[i, a, j])
+                w = fma(phi[1, i, j], c1, w)
+                w = fma(phi[2, i, j], c2, w)
+                new_weights[i, a, j] = fma(phi[3, i, j], c3, w)
 
 
 __all__ = ["prediction_error", "spem", "learning_signal", "weight_rate", "weight_coefficients",

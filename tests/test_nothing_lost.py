@@ -187,3 +187,27 @@ def test_an_empty_or_new_folder_is_fine_and_a_file_is_refused(tmp_path, capsys):
                  "--quiet"]) == 2
     assert capsys.readouterr().err.strip() == (
         f"flotilla: error: --out {tmp_path / 'file'}: exists and is not a folder")
+
+
+def test_a_result_that_would_not_fit_is_refused_with_the_numbers(tmp_path, capsys, monkeypatch):
+    """Before anything runs: the expected size of result.nc against the free space of the
+    output's disk (here made tiny); the message names both, and no folder is written."""
+    import shutil
+    from collections import namedtuple
+
+    from flotilla.cli import result_bytes
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 0, 10**6))
+    out = tmp_path / "big"
+    assert main(["run", "paper", "--duration", "100", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    need = result_bytes(flotilla.load_scenario("paper").with_value("simulation.duration", 100.0))
+    assert f"about {need / 2**20:,.0f} MiB" in err and "1 MiB free" in err
+    assert not out.exists()
+    # the estimate is the size of the file a run writes (uncompressed NetCDF4), to 5 %
+    main(["run", "paper", "--duration", "2", "--out", str(tmp_path / "small"), "--quiet"])
+    monkeypatch.undo()
+    size = (tmp_path / "small" / "result.nc").stat().st_size
+    want = result_bytes(flotilla.load_scenario("paper").with_value("simulation.duration", 2.0))
+    assert abs(size - want) < 0.05 * want + 64 * 1024, (size, want)  # + headers and attributes

@@ -40,6 +40,42 @@ def _claim(folders: list[Path], force: bool) -> None:
             (d / name).unlink()
 
 
+#: float64 numbers a saved sample holds per agent (the Record: 9 three-axis variables, the VSP
+#: position and velocity, the weight norm and the four running integrals).
+SAMPLE_FLOATS_PER_AGENT = 36
+#: Results larger than this are announced before the run.
+LARGE_RESULT_BYTES = 200 * 2**20
+
+
+def result_bytes(scenario, runs: int = 1) -> int:
+    """The size of the result.nc files of ``runs`` runs of ``scenario`` (uncompressed; the run
+    holds about twice this in memory while it writes them)."""
+    sim = scenario["simulation"]
+    samples = int(round(sim["duration"] / sim["dt"])) // max(
+        1, int(round(sim["save_interval"] / sim["dt"]))) + 1
+    return runs * samples * 8 * (SAMPLE_FLOATS_PER_AGENT * scenario.n_agents + 2)
+
+
+def _check_room(out: Path, scenario, runs: int, quiet: bool) -> None:
+    """Refuse a run whose results would not fit on the disk of ``out`` (with the numbers), and
+    announce a large one."""
+    import shutil
+
+    need = result_bytes(scenario, runs)
+    where = out
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    mib = lambda b: f"{b / 2**20:,.0f} MiB"  # noqa: E731
+    if need > free:
+        raise OutputExists(f"--out {out}: the results need about {mib(need)} and the disk has "
+                           f"{mib(free)} free; choose another folder, a larger "
+                           "--save-interval or a shorter --duration")
+    if need > LARGE_RESULT_BYTES and not quiet:
+        print(f"flotilla: the results will be about {mib(need)} ({mib(free)} free); "
+              "--save-interval thins them", file=sys.stderr)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line and the documented exit code
         self.print_usage(sys.stderr)
@@ -159,6 +195,7 @@ def cmd_run(args) -> int:
         raise ArgumentError("--metrics-only", True, "only with --seeds (a batch)")
     out = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{method}"
     _claim([out], args.force)
+    _check_room(out, scenario, 1, args.quiet)
     with StopRequest() as stop:
         result = _run_one(scenario, method, out, args.quiet, stop)
     if stop.signum is not None:
@@ -182,6 +219,8 @@ def _run_seeds(args, scenario, method) -> int:
     out = (Path(args.out) if args.out else
            Path("results") / f"{scenario.name}-{method}-seeds-{args.seeds.replace(':', '-')}")
     _claim([out], args.force)
+    if not args.metrics_only:
+        _check_room(out, scenario, len(seeds), args.quiet)
     label = f"{scenario.name} {method} x{len(seeds)}"
     update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
     notice = _CompileNotice(args.quiet, batch=True)
@@ -260,6 +299,7 @@ def cmd_paper(args) -> int:
     scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
     out = Path(args.out)
     _claim([out / method for method in METHODS], args.force)
+    _check_room(out, scenario, len(METHODS), args.quiet)
     results = {}
     datasets = {}
     failed = False

@@ -109,22 +109,21 @@ def test_frame_indices():
 def test_compile_notice_only_when_compiling(monkeypatch, capsys):
     """The first-run line appears when the engine is not compiled and the first chunk is slow,
     never when it is compiled (a slow chunk of a large fleet is not a compile) or fast."""
-    import time
-
     from flotilla import cli
 
     monkeypatch.setattr(cli, "_compiled", lambda batch=False: False)
     notice = cli._CompileNotice(False, delay=0.05)
-    time.sleep(0.3)
+    notice._timer.join(10.0)  # the first chunk is late: the timer fires (no sleep to guess)
     notice.first()
     assert "compiling the simulator" in capsys.readouterr().err
     notice = cli._CompileNotice(False, delay=0.2)
+    timer = notice._timer
     notice.first()  # the first chunk came back in time
-    time.sleep(0.3)
+    timer.join(10.0)
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(cli, "_compiled", lambda batch=False: True)
     notice = cli._CompileNotice(False, delay=0.05)
-    time.sleep(0.2)
+    assert notice._timer is None  # compiled: no timer at all
     notice.first()
     assert capsys.readouterr().err == ""
     assert cli._CompileNotice(True, delay=0.0)._timer is None  # --quiet

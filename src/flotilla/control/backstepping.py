@@ -19,6 +19,8 @@ is what the record holds).
 
 from __future__ import annotations
 
+from numba import njit
+
 from ..vmath import flat, jit, sig
 
 
@@ -70,4 +72,11 @@ def control_law(nu, nu_c, f_hat, nu_f, cos_psi, sin_psi, z, h_inv, k2, kc2, kr, 
         af[k] = -ff[k] + df[k] - af[k] - k2 * x - kc2 * sig(x, kr)
 
 
-__all__ = ["virtual_control", "control_law"]
+@njit(cache=True, error_model="numpy", inline="always")
+def control_input(mass, acc, a, i):
+    """mu = M a of eq. 50, axis ``a`` of agent ``i`` (N, N, N m), from the acceleration
+    ``acc`` (3, N) that :func:`control_law` returns."""
+    return mass[a] * acc[a, i]
+
+
+__all__ = ["virtual_control", "control_law", "control_input"]

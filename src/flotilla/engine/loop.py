@@ -21,6 +21,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from .. import faults as _faults
+from ..control.backstepping import control_input
 from ..control.funnel import funnel
 from ..errors import FailureEvent
 from ..params import Params, Watch
@@ -51,7 +52,7 @@ def store(rec, j, t, x, ep, ws):
             rec.velocity[j, i, a] = s.velocity[i, a]
             rec.tracking_error[j, i, a] = ws.e[a, i]
             rec.virtual_control[j, i, a] = ws.nu_c[a, i]
-            rec.control[j, i, a] = ep.mass[a] * ws.acc[a, i]
+            rec.control[j, i, a] = control_input(ep.mass, ws.acc, a, i)
             rec.f[j, i, a] = ws.f[a, i]
             rec.f_estimate[j, i, a] = ws.f_hat[a, i]
             rec.prediction_error[j, i, a] = ws.chi[a, i]

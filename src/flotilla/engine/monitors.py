@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..control.backstepping import control_input
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells
 from ..vmath import jit
@@ -146,7 +147,8 @@ def agent_monitors(t, dt, s, e, m, acc, mass, psi_d_dot, w, mon):
             if t >= w.transient:
                 mon.error_min[i, a] = min(mon.error_min[i, a], x)
                 mon.error_max[i, a] = max(mon.error_max[i, a], x)
-            mon.max_control[i, a] = max(mon.max_control[i, a], abs(mass[a] * acc[a, i]))
+            mon.max_control[i, a] = max(mon.max_control[i, a],
+                                        abs(control_input(mass, acc, a, i)))
         if unsettled:
             mon.last_unsettled[i] = t
         for a in range(3):

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..control.backstepping import control_law, virtual_control
+from ..control.backstepping import control_input, control_law, virtual_control
 from ..control.differentiator import levant
 from ..control.funnel import funnel, tracking_error, transformed_error
 from ..formation.cells import Cells, new_cells
@@ -255,7 +255,7 @@ def rhs(t, x, ep):
     mu = np.empty((3, n))
     for a in range(3):
         for i in range(n):
-            mu[a, i] = ep.mass[a] * ws.acc[a, i]
+            mu[a, i] = control_input(ep.mass, ws.acc, a, i)
     eta_d = ws.vs[0, VSP_Q:VSP_Q + 3].T.copy()
     out = Outputs(d[VSP_P:VSP_P + 2].T.copy(), d[VSP_PSI].copy(), eta_d, ws.e.T.copy(), m,
                   ws.nu_c.T.copy(), k[NU_E:NU_E + 3].T.copy(), ws.e2.T.copy(), mu.T.copy(),

@@ -16,6 +16,10 @@ Cases
      log(N) from N = 100 up
   d  ``flotilla paper`` end to end (three methods, 500 s; quick: 2 s) in a fresh process,
      with a cold cache (a new ``NUMBA_CACHE_DIR``) and then warm (the same directory)
+  e  memory: the paper scenario streamed into a run folder (``simulate(out=...)``, as
+     ``flotilla run`` does) for 2,000 s and for 20,000 s (quick: 200 s and 2,000 s), and the
+     long one kept in memory (``simulate()`` then ``Result.save``) as the baseline; the
+     ratio is the peak RSS of the long streamed run over the short one's (target <= 1.2)
 
 The baseline integrates the same scenario with the twin's RK4 step (dynamics only: it checks
 no failures and saves nothing). Its cost per step is constant, so for long or large cases it
@@ -48,12 +52,15 @@ TAG = "BENCH_RESULT "
 #: Targets of the engine issue (full mode only).
 TARGETS = {"a": "steady <= 0.8 s", "b": ">= 1200 scenario-s per wall-s on 2 cores",
            "c": "N = 1000 <= 30 s; exponent (N = 100..1000) <= 1.1",
-           "d": "cold <= 30 s, warm <= 8 s"}
+           "d": "cold <= 30 s, warm <= 8 s",
+           "e": "peak RSS of the 20,000 s streamed run <= 1.2 x the 2,000 s run's"}
 
 FULL = {"a_duration": 500.0, "b_count": 64, "b_duration": 100.0,
-        "c_sizes": [10, 100, 300, 1000], "c_duration": 100.0, "d_duration": None}
+        "c_sizes": [10, 100, 300, 1000], "c_duration": 100.0, "d_duration": None,
+        "e_durations": [2000.0, 20000.0]}
 QUICK = {"a_duration": 20.0, "b_count": 64, "b_duration": 2.0,
-         "c_sizes": [10, 100, 300], "c_duration": 0.5, "d_duration": 2.0}
+         "c_sizes": [10, 100, 300], "c_duration": 0.5, "d_duration": 2.0,
+         "e_durations": [200.0, 2000.0]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -153,6 +160,25 @@ def worker_paper_cli(args) -> dict:
     return {"in_process_s": wall, "rc": rc}
 
 
+def worker_memory(args) -> dict:
+    """One paper run of args["duration"] s, streamed into a folder or kept in memory."""
+    import flotilla
+
+    sc = _paper(args["duration"])
+    flotilla.simulate(sc.with_value("simulation.duration", 0.01))  # load the compiled code
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        if args["streamed"]:
+            r = flotilla.simulate(sc, out=out)
+        else:
+            r = flotilla.simulate(sc)
+            r.save(out)
+        wall = time.perf_counter() - t0
+        size = os.path.getsize(Path(out) / "result.nc")
+    return {"time_s": wall, "status": r.status, "result_mib": size / 2**20,
+            "samples": r.metrics["saved_samples"]}
+
+
 def run_worker(name: str, args: dict) -> dict:
     start = time.perf_counter()
     if name == "a_flotilla":
@@ -167,6 +193,8 @@ def run_worker(name: str, args: dict) -> dict:
         out = worker_twin(lambda a: _fleet(a["n"], a["duration"]), args)
     elif name == "d_paper":
         out = worker_paper_cli(args)
+    elif name == "e_memory":
+        out = worker_memory(args)
     else:
         raise SystemExit(f"unknown worker {name!r}")
     out["peak_mib"] = _peak_mib()
@@ -285,6 +313,25 @@ def run_cases(cases: str, cfg: dict, budget: float, log) -> dict:
             log(rows[-1])
         summary["d_cold_s"] = cold["child_wall_s"]
         summary["d_warm_s"] = warm["child_wall_s"]
+    if "e" in cases:
+        short, long_ = cfg["e_durations"]
+        runs = {}
+        for label, duration, streamed in (("short", short, True), ("long", long_, True),
+                                          ("memory", long_, False)):
+            runs[label] = child("e_memory", {"duration": duration, "streamed": streamed})
+        ratio = runs["long"]["peak_mib"] / runs["short"]["peak_mib"]
+        summary["e_peak_ratio"] = ratio
+        for label, duration in (("short", short), ("long", long_), ("memory", long_)):
+            r = runs[label]
+            how = "in memory, then saved" if label == "memory" else "streamed"
+            rows.append({"case": "e", "what": f"paper {duration:g} s, {how}",
+                         "flotilla_s": r["time_s"], "first_call_s": None, "baseline_s": None,
+                         "ratio": ratio if label == "long" else None,
+                         "flotilla_peak_mib": r["peak_mib"], "baseline_peak_mib": None,
+                         "status": r["status"], "note": "ratio: peak RSS of the long "
+                         "streamed run over the short one's",
+                         "extra": f"result.nc {r['result_mib']:.0f} MiB"})
+            log(rows[-1])
     return {"rows": rows, "summary": summary}
 
 
@@ -357,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--json", metavar="FILE", help="also save the results as JSON")
     ap.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown "
                     "('-' for standard output)")
-    ap.add_argument("--cases", default="abcd", help="which cases to run (default abcd)")
+    ap.add_argument("--cases", default="abcde", help="which cases to run (default abcde)")
     ap.add_argument("--twin-budget", type=float, default=None, metavar="S",
                     help="seconds the NumPy twin runs per case before scaling (default 20, "
                          "quick 3)")
@@ -377,9 +424,9 @@ def main(argv=None) -> int:
         out = run_worker(args.worker[0], json.loads(args.worker[1]))
         print(TAG + json.dumps(out))
         return 0
-    bad = set(args.cases) - set("abcd")
+    bad = set(args.cases) - set("abcde")
     if bad:
-        print(f"benchmarks/run.py: --cases = {args.cases!r}: letters among a, b, c, d",
+        print(f"benchmarks/run.py: --cases = {args.cases!r}: letters among a, b, c, d, e",
               file=sys.stderr)
         return 2
     cfg = dict(QUICK if args.quick else FULL)

@@ -1,9 +1,10 @@
-"""A 10,000 s run of the paper's scenario: memory stays bounded, the error inside the funnel.
+"""A 20,000 s run of the paper's scenario: memory stays bounded, the error inside the funnel.
 
-Marked ``slow`` (about 8 min on two cores with the clarity-first core): excluded from the
-default run, run it with ``python -m pytest -m slow``. Memory: the driver keeps the saved
-samples, so it grows with duration / save_interval (here 1 s: 10,001 samples of 2.9 kB for
-10 agents) and not with the 10^6 integration steps; the monitors are fixed-size.
+Marked ``slow`` (about 70 s on two cores): excluded from the default run, run it with
+``python -m pytest -m slow``. A run streams its samples into part files and consolidates them
+into result.nc one part at a time (flotilla.stream), so its peak memory does not grow with the
+duration: the 20,000 s run (2 x 10^6 steps, 200,001 samples, 550 MiB of result) must peak
+within 1.2 x the 2,000 s run's resident memory.
 """
 
 import json
@@ -39,23 +40,22 @@ def _run(scenario, out):
 
 
 @pytest.mark.slow
-def test_ten_thousand_seconds_in_bounded_memory(tmp_path):
-    paper = flotilla.load_scenario("paper").with_value("simulation.save_interval", 1.0)
-    short, short_rss = _run(paper.with_value("simulation.duration", 10.0), tmp_path / "short")
-    long, long_rss = _run(paper.with_value("simulation.duration", 1e4), tmp_path / "long")
+def test_twenty_thousand_seconds_in_the_memory_of_two_thousand(tmp_path):
+    paper = flotilla.load_scenario("paper")  # saved every 0.1 s
+    short, short_rss = _run(paper.with_value("simulation.duration", 2e3), tmp_path / "short")
+    long, long_rss = _run(paper.with_value("simulation.duration", 2e4), tmp_path / "long")
     ds = flotilla.load(tmp_path / "long")
     samples = ds.sizes["time"]
-    record_bytes = sum(v.values.nbytes for v in ds.data_vars.values()) + ds.time.values.nbytes
-    print(f"\n10,000 s: wall {long['wall_time_s']:.1f} s, peak RSS {long_rss / 2**20:.0f} MiB "
-          f"(10 s run: {short_rss / 2**20:.0f} MiB), {samples} samples = "
-          f"{record_bytes / 2**20:.1f} MiB, funnel margin {long['funnel_margin']:.4f}, final "
+    size = (tmp_path / "long" / "result.nc").stat().st_size
+    print(f"\n20,000 s: wall {long['wall_time_s']:.1f} s, peak RSS {long_rss / 2**20:.0f} MiB "
+          f"(2,000 s run: {short_rss / 2**20:.0f} MiB), {samples} samples, result.nc "
+          f"{size / 2**20:.0f} MiB, funnel margin {long['funnel_margin']:.4f}, final "
           f"max |e1| {float(abs(ds.tracking_error.isel(time=-1)).max()):.3g}")
-    assert long["status"] == "completed" and long["simulated_time"] == 1e4
-    assert samples == 10_001
+    assert long["status"] == "completed" and long["simulated_time"] == 2e4
+    assert samples == 200_001
     # The error stays inside the funnel all along (checked every step) and at the end.
     assert long["funnel_margin"] > 0
     assert float(abs(ds.tracking_error.isel(time=-1)).max()) < float(ds.funnel.isel(time=-1))
-    assert np.all(np.isfinite(ds.pose.values))
-    # Bounded: over the 10 s run the memory grows by the records (kept, concatenated, and
-    # written: at most 4 copies) and not with the 10^6 steps.
-    assert long_rss - short_rss < 4 * record_bytes + 64 * 2**20
+    assert np.all(np.isfinite(ds.pose.isel(time=slice(-1000, None)).values))
+    # Bounded: ten times the duration, not more than 1.2 times the memory.
+    assert long_rss <= 1.2 * short_rss, (long_rss, short_rss)

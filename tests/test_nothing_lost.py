@@ -119,7 +119,11 @@ def test_signal_during_the_progress_bar_leaves_a_loadable_partial_result(signum,
     assert ds.attrs["status"] == "interrupted"
     assert float(ds.time[-1]) == pytest.approx(m["simulated_time"])
     assert np.all(np.isfinite(ds.pose.values))
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "result.nc"]  # no temp files
+    # the checkpoint and the part files stay for `flotilla run --resume`; no temporary files
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "metrics.json", "parts",
+                                                     "result.nc"]
+    assert all(p.name.startswith("part-") for p in (out / "parts").iterdir())
+    assert m["resume"]["fingerprint"]
 
 
 # -- atomic writes ----------------------------------------------------------------------------

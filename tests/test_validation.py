@@ -16,7 +16,7 @@ from flotilla.scenario import PAPER_OFFSETS, SCHEMA, from_dict, random_initial_p
 SECTIONS = ("simulation, reference, formation, initial, vehicle, planner, funnel, controller, "
             "differentiator, learning, rbf, obstacle")
 SIM_KEYS = ("duration, dt, method, save_interval, transient, settle_band, stall_speed, "
-            "stall_time, stall_ends_run")
+            "stall_time, stall_ends_run, checkpoint_interval")
 #: Two agents and no obstacles: small scenarios whose initial state is easy to place.
 TWO = "[formation]\noffsets = [[30.0, 0.0], [10.0, -20.0]]\n"
 TWO_FREE = "obstacle = []\n" + TWO

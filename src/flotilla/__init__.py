@@ -19,13 +19,14 @@ try:
 except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0.0.0+unknown"
 
-from .errors import ArgumentError, FailureEvent, FlotillaError, ScenarioError, SimulationFailure
+from .errors import (ArgumentError, CheckpointError, FailureEvent, FlotillaError,
+                     IncompleteRunWarning, ScenarioError, SimulationFailure)
 from .params import METHODS, Params, Watch, method_params
 from .scenario import Scenario, load_scenario, parse_scenario
 
 #: Names imported on first use (PEP 562), so that ``import flotilla`` does not pay for xarray,
 #: pandas and the engine's modules until a run or a result needs them.
-_LAZY = {"Result": "results", "load": "results", "simulate": "results",
+_LAZY = {"Result": "results", "load": "results", "simulate": "results", "resume": "results",
          "BatchResult": "batch", "simulate_batch": "batch",
          "fleet_scenario": "fleet", "lattice_offsets": "fleet"}
 
@@ -44,7 +45,7 @@ def __dir__():
     return sorted(list(globals()) + list(_LAZY))
 
 
-__all__ = ["__version__", "ArgumentError", "BatchResult", "simulate_batch", "fleet_scenario",
-           "lattice_offsets", "FailureEvent", "FlotillaError", "ScenarioError", "SimulationFailure",
+__all__ = ["__version__", "ArgumentError", "CheckpointError", "IncompleteRunWarning", "BatchResult", "simulate_batch", "fleet_scenario",
+           "lattice_offsets", "resume", "FailureEvent", "FlotillaError", "ScenarioError", "SimulationFailure",
            "METHODS", "Params", "Watch", "method_params", "Result", "load", "simulate", "Scenario",
            "load_scenario", "parse_scenario"]

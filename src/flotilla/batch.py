@@ -249,7 +249,8 @@ class BatchResult:
         """Scenario b as a single-run :class:`~flotilla.results.Result` (the dataset and
         metrics that ``flotilla.simulate`` gives for it, without the off-grid last good state
         of a failed run, and with the batch's wall time)."""
-        from .results import Result, to_dataset
+        from .dataset import to_dataset
+        from .results import Result
 
         if self._records is None or self.scenarios is None:
             raise ArgumentError("record", False, "a batch run with record=True")
@@ -284,18 +285,29 @@ class BatchResult:
                 "completed": len(self.metrics) - self.n_failed, "failed": self.n_failed,
                 "failure_kinds": kinds, "scenarios": self.metrics}
 
-    def save(self, out_dir: str | Path) -> Path:
+    def save(self, out_dir: str | Path, folder=None) -> Path:
         """Write ``result.nc``, ``metrics.json`` and ``metrics.csv`` into ``out_dir``, each
-        through a temporary file and a rename."""
-        from .results import _atomic_write
+        through a temporary file and a rename. ``folder``: the batch's RunFolder when it
+        streamed there (its parts and checkpoint are then deleted, or kept with the header
+        in ``metrics.json`` under ``resume`` when the batch was interrupted)."""
+        import shutil
+
+        from .files import atomic_write as _atomic_write
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         _atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
             path, engine="netcdf4", format="NETCDF4"))
-        text = json.dumps(self.to_json(), indent=2, allow_nan=False)
+        content = self.to_json()
+        unfinished = any(m["status"] == "interrupted" for m in self.metrics)
+        if folder is not None and unfinished:
+            content["resume"] = {k: v for k, v in folder.header.items() if k != "status"}
+        text = json.dumps(content, indent=2, allow_nan=False)
         _atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
         _atomic_write(out / "metrics.csv", lambda path: self.table.to_csv(path))
+        if folder is not None and not unfinished:
+            shutil.rmtree(folder.parts, ignore_errors=True)
+            (out / "checkpoint.npz").unlink(missing_ok=True)
         return out
 
     def __repr__(self) -> str:
@@ -364,7 +376,8 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                    threads: int | None = None,
                    progress: Callable[[float, float], None] | None = None,
                    chunk_steps: int = 2000,
-                   stop: Callable[[], bool] | None = None) -> BatchResult:
+                   stop: Callable[[], bool] | None = None,
+                   out: str | Path | None = None) -> BatchResult:
     """Run many scenarios of one shape in one call, parallel over cores.
 
     Parameters
@@ -396,6 +409,12 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
         ends the batch there: the scenarios still running get ``status = "interrupted"`` and
         keep their results so far.
 
+    out : path, optional
+        The batch's folder: samples stream into part files as the batch goes and a
+        checkpoint is written every ``simulation.checkpoint_interval`` seconds
+        (:mod:`flotilla.stream`); at the end the files of :meth:`BatchResult.save` are
+        written there. :func:`resume_batch` continues such a folder after a kill or signal.
+
     Failures are results: a scenario that fails stops at its event (recorded in its metrics,
     ``status = "failed"``), the others go on.
     """
@@ -408,14 +427,79 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                 and save_interval > 0):
             raise ArgumentError("save_interval", save_interval, "a finite number > 0 (s)")
         scs = [s.with_value("simulation.save_interval", float(save_interval)) for s in scs]
+    folder = None
+    if out is not None:
+        from .stream import RunFolder
+
+        folder = RunFolder.start(out, batch_header(scs, seeds, record, __version__))
+    return _execute(scs, seeds, record, threads, progress, chunk_steps, stop, folder, None,
+                    start)
+
+
+def resume_batch(folder: str | Path, *, threads: int | None = None,
+                 progress: Callable[[float, float], None] | None = None,
+                 chunk_steps: int = 2000, stop: Callable[[], bool] | None = None) -> BatchResult:
+    """Continue the batch of a folder that a kill or a signal stopped, from its last
+    checkpoint (from the start without one): the result equals an uninterrupted batch's, bit
+    for bit (but for wall times)."""
+    from . import __version__
+    from .stream import RunFolder
+
+    start = _time.perf_counter()
+    rf = RunFolder.reopen(folder, __version__)
+    h = rf.header
+    scs = [from_dict(g, file=src, text=text, name=name) for g, src, text, name in
+           zip(h["scenarios_given"], h["scenario_sources"], h["scenario_texts"],
+               h["scenario_names"])]
+    got = rf.read_checkpoint()
+    rf.restart(None if got is None else _Saved(got[0]["saved_samples"]))
+    return _execute(scs, h["seeds"], h["record"], threads, progress, chunk_steps, stop, rf, got,
+                    start)
+
+
+class _Saved(NamedTuple):
+    saved_samples: int
+
+
+def batch_header(scs: list[Scenario], seeds: list[int], record: bool, version: str) -> dict:
+    """The running ``metrics.json`` of a batch folder: what a resume rebuilds it from."""
+    import hashlib
+
+    given = [s.given for s in scs]
+    sim = scs[0]["simulation"]
+    key = json.dumps({"scenarios": given, "seeds": list(seeds), "record": bool(record)},
+                     sort_keys=True)
+    return {"format": "flotilla-batch", "flotilla_version": version,
+            "n_scenarios": len(scs), "seeds": [int(x) for x in seeds], "record": bool(record),
+            "method": scs[0].method, "n_agents": scs[0].n_agents,
+            "duration": float(sim["duration"]), "dt": float(sim["dt"]),
+            "checkpoint_interval": float(sim["checkpoint_interval"]),
+            "scenarios_given": given, "scenario_sources": [s.source for s in scs],
+            "scenario_texts": [s.text for s in scs], "scenario_names": [s.name for s in scs],
+            "fingerprint": hashlib.sha256(key.encode()).hexdigest()}
+
+
+def _execute(scs, seeds, record, threads, progress, chunk_steps, stop, folder, got,
+             start) -> BatchResult:
+    """Run (or go on with) a batch; with ``folder`` (a RunFolder) its samples stream there,
+    checkpoints are written, and the final files too."""
+    from . import __version__
+
     dt = _common(scs, "simulation.dt")
     duration = _common(scs, "simulation.duration")
     _common(scs, "simulation.save_interval")
+    every = int(round(_common(scs, "simulation.checkpoint_interval") / dt))
     pws = [s.params() for s in scs]
     inis = [s.initial() for s in scs]
     bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record, chunk_steps)
-    used, interrupted = _run_batch(bs, dt, chunk_steps, threads, progress, stop)
-    wall = _time.perf_counter() - start
+    wall0 = 0.0
+    if got is not None:
+        wall0 = _restore(bs, got[0], got[1], folder)
+    elif folder is not None and folder.received == 0:
+        folder.samples(_slice(bs.rec, 0, int(bs.n_saved.max())))
+    used, interrupted = _run_batch(bs, dt, chunk_steps, threads, progress, stop, folder,
+                                   every, start - wall0)
+    wall = wall0 + _time.perf_counter() - start
     metrics, failures = _batch_metrics(bs, scs, pws, seeds, dt, wall, interrupted, __version__)
     info = {"flotilla_version": __version__, "threads": used, "wall_time_s": wall,
             "duration": float(duration), "dt": float(dt), "n_agents": scs[0].n_agents,
@@ -425,7 +509,46 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
                           __version__)
     records = ([Record(*[f[b, :bs.n_saved[b]] for f in bs.rec]) for b in range(len(scs))]
                if record else None)
-    return BatchResult(ds, metrics, failures, info, scs, records)
+    result = BatchResult(ds, metrics, failures, info, scs, records)
+    if folder is not None:
+        result.save(folder.out, folder=folder)
+    return result
+
+
+def _slice(rec: Record, j0: int, j1: int) -> Record:
+    return Record(*[f[:, j0:j1] for f in rec])
+
+
+def _restore(bs: "_Batch", head: dict, arrays: dict, folder) -> float:
+    """Put a batch checkpoint and the samples of its parts back into ``bs``; the wall time
+    spent before."""
+    from .stream import read_parts
+
+    for name in ("X", "steps", "code", "agent", "axis", "t_event", "n_saved"):
+        getattr(bs, name)[...] = arrays[name]
+    for name in Monitor._fields:
+        getattr(bs.M, name)[...] = arrays[f"monitor.{name}"]
+    for runs in bs.runs:
+        runs.clear()
+    for b, first, last in arrays["active_runs"]:
+        bs.runs[int(b)].append([int(first), int(last)])
+    rec, _ = read_parts(folder.out, axis=1)
+    j = head["saved_samples"]
+    if rec is not None and j:
+        for name in Record._fields:
+            getattr(bs.rec, name)[:, :j] = getattr(rec, name)[:, :j]
+    return float(head["wall_time_s"])
+
+
+def _batch_checkpoint(bs: "_Batch", folder, emitted: int, wall: float) -> None:
+    arrays = {name: getattr(bs, name) for name in
+              ("X", "steps", "code", "agent", "axis", "t_event", "n_saved")}
+    arrays.update({f"monitor.{k}": v for k, v in bs.M._asdict().items()})
+    arrays["active_runs"] = np.array([[b, f, l] for b, runs in enumerate(bs.runs)
+                                      for f, l in runs], np.int64).reshape(-1, 3)
+    head = {"steps": int(bs.steps.max()), "saved_samples": int(emitted), "wall_time_s": wall,
+            "random_state": {"counter": [int(k) for k in bs.steps]}}
+    folder.save_checkpoint(head, arrays)
 
 
 class _Batch(NamedTuple):
@@ -482,19 +605,32 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool,
     return bs
 
 
-def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop):
+def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop,
+               folder=None, every: int = 0, start: float = 0.0):
     """Advance every running scenario chunk by chunk until all end (or ``stop()``), one
-    scenario per thread of a pool; returns (threads used, interrupted)."""
+    scenario per thread of a pool; returns (threads used, interrupted). With ``folder``, the
+    samples of every round go to it and a checkpoint is written every ``every`` steps and
+    when ``stop()`` ends the batch (``start``: the perf_counter origin of the wall time)."""
     from concurrent.futures import ThreadPoolExecutor
 
     used = _thread_count(threads)
     interrupted = False
     n_total = bs.n_total
+    every = every if folder is not None else 0
+    emitted = folder.received if folder is not None else 0
+    size = [chunk_steps]
 
     def advance(b):
-        run_batch_chunk(b, bs.X, bs.steps, chunk_steps, n_total, dt, bs.save_every, bs.W, bs.M,
+        run_batch_chunk(b, bs.X, bs.steps, size[0], n_total, dt, bs.save_every, bs.W, bs.M,
                         bs.code, bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved,
                         bs.EP[b])
+
+    def emit():
+        nonlocal emitted
+        j1 = int(bs.n_saved.max())
+        if j1 > emitted:
+            folder.samples(_slice(bs.rec, emitted, j1))
+            emitted = j1
 
     # The pool hands scenarios to threads one at a time (not in equal blocks up front): a
     # scenario that fails early frees its thread for the others.
@@ -504,14 +640,24 @@ def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop)
                 interrupted = True
                 break
             running = np.flatnonzero((bs.code == OK) & (bs.steps < n_total))
+            k = int(bs.steps[running].min())
+            next_ck = (k // every + 1) * every if every else n_total + 1
+            size[0] = min(chunk_steps, next_ck - k)
             before = bs.steps.copy()
             list(pool.map(advance, running.tolist()))
             for b in running:
                 extend_runs(bs.runs[b], bs.active[b, :bs.steps[b] - before[b]], before[b] + 1)
+            if folder is not None:
+                emit()
+                still = (bs.code == OK) & (bs.steps < n_total)
+                if every and still.any() and int(bs.steps[still].min()) == next_ck:
+                    _batch_checkpoint(bs, folder, emitted, _time.perf_counter() - start)
             if progress is not None:
                 running = (bs.code == OK) & (bs.steps < n_total)
                 progress((bs.steps[running].min() if running.any() else n_total) * dt,
                          n_total * dt)
+    if interrupted and folder is not None:
+        _batch_checkpoint(bs, folder, emitted, _time.perf_counter() - start)
     return used, interrupted
 
 
@@ -553,7 +699,7 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
     ``scenario`` dimension on a common ``time`` grid (NaN after a scenario's failure), plus
     per-scenario ``seed``, ``status``, ``method``, failure fields, ``initial_pose`` and
     ``scenario_data`` (the scenario as given, JSON)."""
-    from .results import INTEGRAL_COLUMNS, VARIABLES
+    from .dataset import INTEGRAL_COLUMNS, VARIABLES
 
     B, n = len(scs), scs[0].n_agents
     n_grid = rec.time.shape[1]
@@ -593,7 +739,7 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
         "scenario_data": ("scenario", np.array([json.dumps(s.given) for s in scs], dtype=object),
                           {"description": "the scenario as given (JSON; defaults not filled)"}),
     })
-    from .results import scenario_attrs
+    from .dataset import scenario_attrs
 
     s0 = scs[0]
     attrs = {
@@ -606,5 +752,5 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-__all__ = ["simulate_batch", "BatchResult", "with_seed", "parse_seeds", "set_threads",
+__all__ = ["simulate_batch", "resume_batch", "BatchResult", "with_seed", "parse_seeds", "set_threads",
            "stack_params", "stack_watch", "run_batch_chunk"]

@@ -13,13 +13,14 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import ArgumentError, ScenarioError
+from .errors import ArgumentError, CheckpointError, ResultError, ScenarioError
 from .interrupts import StopRequest
 from .params import METHODS
 
 EXIT_OK, EXIT_INPUT, EXIT_FAILED, EXIT_OUTPUT = 0, 2, 3, 4
-#: The files a run writes; a folder holding any of them is not overwritten without --force.
-RESULT_FILES = ("metrics.json", "result.nc")
+#: The files a run writes; a folder holding any of them is not overwritten without --force
+#: (parts/ and checkpoint.npz: a run that is still going, was killed or was interrupted).
+RESULT_FILES = ("metrics.json", "result.nc", "parts", "checkpoint.npz")
 
 
 class OutputExists(Exception):
@@ -34,26 +35,40 @@ def _claim(folders: list[Path], force: bool) -> None:
             raise OutputExists(f"--out {d}: exists and is not a folder")
         found = [name for name in RESULT_FILES if (d / name).exists()]
         if found and not force:
+            unfinished = "parts" in found or "checkpoint.npz" in found
             raise OutputExists(f"--out {d}: already holds results ({', '.join(found)}); pass "
-                               "--force to overwrite them, or choose another folder")
+                               "--force to overwrite them, or choose another folder"
+                               + (f" (flotilla run --resume {d} continues its unfinished run)"
+                                  if unfinished else ""))
         for name in found:
-            (d / name).unlink()
+            if (d / name).is_dir():
+                import shutil
+
+                shutil.rmtree(d / name)
+            else:
+                (d / name).unlink()
 
 
 #: float64 numbers a saved sample holds per agent (the Record: 9 three-axis variables, the VSP
 #: position and velocity, the weight norm and the four running integrals).
 SAMPLE_FLOATS_PER_AGENT = 36
+#: Bytes of a result.nc beyond its samples (header, attributes, the HDF5 chunk index),
+#: measured at 84-139 KiB for 2-2,000 s paper runs.
+RESULT_OVERHEAD_BYTES = 100 * 1024
 #: Results larger than this are announced before the run.
 LARGE_RESULT_BYTES = 200 * 2**20
 
 
 def result_bytes(scenario, runs: int = 1) -> int:
-    """The size of the result.nc files of ``runs`` runs of ``scenario`` (uncompressed; the run
-    holds about twice this in memory while it writes them)."""
+    """The size of the result.nc files of ``runs`` runs of ``scenario`` (uncompressed). A
+    single run streams its samples to part files and then into result.nc, so it needs about
+    twice this on disk for a moment at the end and little memory; a batch holds its samples
+    in memory."""
     sim = scenario["simulation"]
     samples = int(round(sim["duration"] / sim["dt"])) // max(
         1, int(round(sim["save_interval"] / sim["dt"]))) + 1
-    return runs * samples * 8 * (SAMPLE_FLOATS_PER_AGENT * scenario.n_agents + 2)
+    return runs * (samples * 8 * (SAMPLE_FLOATS_PER_AGENT * scenario.n_agents + 2)
+                   + RESULT_OVERHEAD_BYTES)
 
 
 def _check_room(out: Path, scenario, runs: int, quiet: bool) -> None:
@@ -159,18 +174,23 @@ def _load(name: str, duration: float | None = None):
     return scenario
 
 
-def _run_one(scenario, method, out: Path, quiet: bool, stop=None):
-    from .results import simulate
+def _run_one(scenario, method, out: Path, quiet: bool, stop=None, resume: bool = False):
+    """Run (or, with ``resume``, go on with) one scenario streamed into the folder ``out``."""
+    from .results import resume as resume_run, simulate
 
     label = f"{scenario.name} {method or scenario.method}"
     update, close = _progress(quiet, scenario["simulation"]["duration"], label)
     notice = _CompileNotice(quiet)
     try:
-        result = simulate(scenario, method=method, progress=_noticing(notice, update), stop=stop)
+        if resume:
+            result = resume_run(out, progress=_noticing(notice, update), stop=stop,
+                                scenario=scenario)
+        else:
+            result = simulate(scenario, method=method, progress=_noticing(notice, update),
+                              stop=stop, out=out)
     finally:
         notice.first()
         close()
-    result.save(out)
     for w in result.metrics["warnings"]:
         print(f"warning: {label}: {w}", file=sys.stderr)
     return result
@@ -185,10 +205,20 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
+    if args.resume is not None:
+        return _resume(args)
+    if args.scenario is None:
+        raise ArgumentError("scenario", None, "a scenario file or bundled name (e.g. paper), "
+                            "or --resume DIR")
     scenario = _load(args.scenario, args.duration)
     method = args.method or scenario.method
     if args.save_interval is not None:
         scenario = scenario.with_value("simulation.save_interval", args.save_interval)
+    if args.checkpoint_every is not None:
+        if not args.checkpoint_every >= 0:
+            raise ArgumentError("--checkpoint-every", args.checkpoint_every,
+                                "seconds of simulated time >= 0 (0: no checkpoints)")
+        scenario = scenario.with_value("simulation.checkpoint_interval", args.checkpoint_every)
     if args.seeds is not None:
         return _run_seeds(args, scenario, method)
     if args.metrics_only:
@@ -198,9 +228,44 @@ def cmd_run(args) -> int:
     _check_room(out, scenario, 1, args.quiet)
     with StopRequest() as stop:
         result = _run_one(scenario, method, out, args.quiet, stop)
-    if stop.signum is not None:
+    return _report_run(args, result, stop, out, method)
+
+
+#: Options of ``flotilla run`` that a resume does not take (the run goes on as it started).
+_NOT_WITH_RESUME = ("method", "out", "duration", "force", "seeds", "save_interval",
+                    "metrics_only", "checkpoint_every")
+
+
+def _resume(args) -> int:
+    """``flotilla run --resume DIR``: continue a killed or interrupted run (or batch)."""
+    from .stream import read_header
+
+    for name in _NOT_WITH_RESUME:
+        value = getattr(args, name)
+        if value not in (None, False):
+            raise ArgumentError(f"--{name.replace('_', '-')}", value,
+                                "not with --resume: the run goes on with the scenario and "
+                                "options it was started with")
+    out = Path(args.resume)
+    head = read_header(out)
+    if head.get("format") == "flotilla-batch" or "seeds" in head.get("resume", head):
+        return _run_seeds(args, None, None, resume=out)
+    from . import __version__
+    from .stream import RunFolder
+
+    started = RunFolder.reopen(out, __version__).scenario()  # refuses what cannot resume
+    if args.scenario is not None:  # compared with the run's own in resume()
+        started = _load(args.scenario)
+    with StopRequest() as stop:
+        result = _run_one(started, None, out, args.quiet, stop, resume=True)
+    return _report_run(args, result, stop, out, result.metrics["method"])
+
+
+def _report_run(args, result, stop, out: Path, method: str) -> int:
+    if stop.signum is not None and result.status == "interrupted":
         print(f"flotilla: interrupted by {stop.name} at t = {result.metrics['simulated_time']:g}"
-              f" s; results up to then in {out} (status {result.status!r})", file=sys.stderr)
+              f" s; results up to then in {out} (status {result.status!r}; flotilla run "
+              f"--resume {out} continues it)", file=sys.stderr)
         return stop.exit_code
     if result.failure is not None:
         print(f"flotilla: run failed: {result.failure.kind}: {result.failure.message} "
@@ -211,31 +276,45 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
-def _run_seeds(args, scenario, method) -> int:
-    """``flotilla run --seeds``: one batch of seeded initial poses into one result folder."""
-    from .batch import parse_seeds, simulate_batch
+def _run_seeds(args, scenario, method, resume: Path | None = None) -> int:
+    """``flotilla run --seeds``: one batch of seeded initial poses into one result folder
+    (streamed there, with checkpoints); with ``resume``, go on with the batch of that folder."""
+    from .batch import parse_seeds, resume_batch, simulate_batch
 
-    seeds = parse_seeds(args.seeds)
-    out = (Path(args.out) if args.out else
-           Path("results") / f"{scenario.name}-{method}-seeds-{args.seeds.replace(':', '-')}")
-    _claim([out], args.force)
-    if not args.metrics_only:
-        _check_room(out, scenario, len(seeds), args.quiet)
-    label = f"{scenario.name} {method} x{len(seeds)}"
-    update, close = _progress(args.quiet, scenario["simulation"]["duration"], label)
+    if resume is not None:
+        from .stream import read_header
+
+        head = read_header(resume)
+        head = head.get("resume", head)
+        seeds, out, duration, method = head["seeds"], resume, head["duration"], head["method"]
+        label = f"{head['scenario_names'][0]} {head['method']} x{len(seeds)}"
+    else:
+        seeds = parse_seeds(args.seeds)
+        out = (Path(args.out) if args.out else Path("results") /
+               f"{scenario.name}-{method}-seeds-{args.seeds.replace(':', '-')}")
+        _claim([out], args.force)
+        if not args.metrics_only:
+            _check_room(out, scenario, len(seeds), args.quiet)
+        duration = scenario["simulation"]["duration"]
+        label = f"{scenario.name} {method} x{len(seeds)}"
+    update, close = _progress(args.quiet, duration, label)
     notice = _CompileNotice(args.quiet, batch=True)
     try:
         with StopRequest() as stop:
-            batch = simulate_batch(scenario, seeds, method=method, record=not args.metrics_only,
-                                   threads=args.threads, progress=_noticing(notice, update),
-                                   stop=stop)
+            if resume is not None:
+                batch = resume_batch(out, threads=args.threads,
+                                     progress=_noticing(notice, update), stop=stop)
+            else:
+                batch = simulate_batch(scenario, seeds, method=method,
+                                       record=not args.metrics_only, threads=args.threads,
+                                       progress=_noticing(notice, update), stop=stop, out=out)
     finally:
         notice.first()
         close()
-    batch.save(out)
-    if stop.signum is not None:
+    if stop.signum is not None and any(m["status"] == "interrupted" for m in batch.metrics):
         print(f"flotilla: interrupted by {stop.name}; results so far in {out} (status "
-              f"'interrupted' for the runs not finished)", file=sys.stderr)
+              f"'interrupted' for the runs not finished; flotilla run --resume {out} "
+              "continues them)", file=sys.stderr)
         return stop.exit_code
     warned = sum(bool(m["warnings"]) for m in batch.metrics)
     if warned:
@@ -355,14 +434,21 @@ def _write_figures(runs: dict, out: Path):
 
 
 def _load_runs(path: Path) -> dict:
-    """{method: Dataset} from a run folder (result.nc) or a paper folder (METHOD/result.nc)."""
-    from .errors import ResultError
+    """{method: Dataset} from a run folder (result.nc) or a paper folder (METHOD/result.nc);
+    a run that did not finish (part files, no result.nc) loads what it flushed, with a
+    warning line on stderr."""
+    import warnings
+
+    from .errors import IncompleteRunWarning, ResultError
     from .results import load
 
-    if (path / "result.nc").is_file():
-        files = [path / "result.nc"]
+    def readable(d: Path) -> bool:
+        return (d / "result.nc").is_file() or (d / "parts").is_dir()
+
+    if readable(path):
+        files = [path]
     else:
-        files = [path / m / "result.nc" for m in METHODS if (path / m / "result.nc").is_file()]
+        files = [path / m for m in METHODS if readable(path / m)]
     if path.is_file() and path.suffix == ".nc":
         files = [path]
     if not files:
@@ -371,10 +457,15 @@ def _load_runs(path: Path) -> dict:
     runs = {}
     for f in files:
         try:
-            ds = load(f)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", IncompleteRunWarning)
+                ds = load(f)
         except (OSError, ValueError) as exc:
             raise ResultError(f, f"not a readable result file ({exc})") from None
-        runs[str(ds.attrs.get("method", f.parent.name))] = ds
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+        name = f.parent.name if f.suffix == ".nc" else f.name
+        runs[str(ds.attrs.get("method", name))] = ds
     return runs
 
 
@@ -435,7 +526,9 @@ def _add_run_parser(sub) -> None:
     """The ``flotilla run`` subcommand: one scenario, or a seeded batch with --seeds."""
     p = sub.add_parser("run", help="run one scenario", description="Run one scenario and write "
                        "metrics.json and result.nc into the output folder.")
-    p.add_argument("scenario", help="scenario TOML file or bundled name (e.g. paper)")
+    p.add_argument("scenario", nargs="?",
+                   help="scenario TOML file or bundled name (e.g. paper); with --resume, "
+                        "optional (checked against the run's)")
     p.add_argument("--method", choices=METHODS, help="override simulation.method")
     p.add_argument("--out", help="output folder (default results/NAME-METHOD)")
     p.add_argument("--duration", type=float, help="override simulation.duration (s)")
@@ -451,6 +544,12 @@ def _add_run_parser(sub) -> None:
                    help="override simulation.save_interval (s)")
     p.add_argument("--metrics-only", action="store_true",
                    help="with --seeds: keep only the metrics and initial poses, no time series")
+    p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
+                   help="override simulation.checkpoint_interval: simulated seconds between "
+                        "checkpoints (default 100; 0: none)")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the killed or interrupted run whose folder is DIR, from its "
+                        "last checkpoint; the result equals an uninterrupted run's")
     p.set_defaults(func=cmd_run)
 
 
@@ -557,6 +656,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flotilla: invalid scenario: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OutputExists as exc:
+        print(f"flotilla: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except (CheckpointError, ResultError) as exc:
         print(f"flotilla: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:  # a second signal during a run, or Ctrl-C outside one

@@ -110,3 +110,24 @@ class ResultError(FlotillaError, ValueError):
         self.path = str(path)
         super().__init__(f"{path}: {problem}")
 
+
+
+class CheckpointError(FlotillaError, ValueError):
+    """A run cannot be resumed from its folder: the checkpoint or the folder belongs to
+    another scenario, another flotilla version or a finished run, or is unreadable. The
+    message names the file, the key, the value found and what a resume needs."""
+
+    def __init__(self, path, key: str, value: object, allowed: str):
+        self.path = str(path)
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        super().__init__(f"{path}: {key} = {shown}: {allowed}")
+
+
+class IncompleteRunWarning(UserWarning):
+    """A result folder was loaded whose run did not finish (killed, or still running): the
+    data are those of the part files flushed so far."""

@@ -31,7 +31,6 @@ def windows(runs: list, dt: float) -> list[list[float]]:
 def compute(raw, scenario, p, dt: float, status: str) -> dict:
     """metrics.json content for a :class:`~flotilla.engine.loop.RawRun`."""
     mon = raw.monitor
-    rec = raw.record
     n = p.offsets.shape[0]
     final_integrals = raw.final_state_integrals
     t_end = raw.steps * dt
@@ -100,5 +99,5 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         "saddle_remedy": scenario["planner"]["saddle_remedy"],
         "warnings": warnings,
         "wall_time_s": float(raw.wall_time_s),
-        "saved_samples": int(rec.time.size),
+        "saved_samples": int(raw.saved_samples if raw.saved_samples >= 0 else raw.record.time.size),
     }

@@ -452,7 +452,7 @@ def render(scenario, metrics: dict, datasets: dict, figures: dict | None = None,
 def write_report(out_dir, scenario, metrics: dict, datasets: dict, figures: dict | None = None,
                  figure_note: str | None = None, agent: int = 1) -> Path:
     """Write ``out_dir/report.md`` (see :func:`render`) and return its path."""
-    from .results import _atomic_write
+    from .files import atomic_write as _atomic_write
 
     path = Path(out_dir) / "report.md"
     text = render(scenario, metrics, datasets, figures, figure_note, agent)

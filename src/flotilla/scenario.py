@@ -108,6 +108,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "stall_speed": _f(0.02, "m/s", "a VSP slower than this is stalling", **POS),
         "stall_time": _f(5.0, "s", "stalling this long in a row is a vsp_stalled event", **POS),
         "stall_ends_run": Key("bool", True, "", "whether a vsp_stalled event ends the run"),
+        "checkpoint_interval": _f(100.0, "s", "simulated time between checkpoints of a run "
+                                  "into a folder (0: none; results do not depend on it)",
+                                  **NONNEG),
     },
     "reference": {
         "position": Key("vec", [200.0, 150.0], "m", "TRP position q_r at t = 0", length=2),

@@ -210,7 +210,7 @@ def failure_event(code: int, agent: int, axis: int, t: float) -> FailureEvent:
 
 
 class RawRun(NamedTuple):
-    record: Record
+    record: Record | None  #: the samples, or None when they went to a ``sink``
     monitor: Monitor
     #: [[first, last], ...] runs of step indices (state k at time k dt) during which some VSP's
     #: obstacle repulsion is active
@@ -222,34 +222,78 @@ class RawRun(NamedTuple):
     final_state_integrals: np.ndarray  #: (N, 4) integrals at the last good state
     interrupted: bool = False  #: ``stop()`` ended the run early
     params: Params | None = None  #: the parameters at the end (faults may add obstacles)
+    saved_samples: int = -1  #: samples saved (in ``record`` or given to the sink)
+
+
+class Snapshot(NamedTuple):
+    """Everything a run needs to go on from step ``steps`` exactly as if it had not stopped
+    (a checkpoint): the flat state, the parameters (faults may have changed them), the
+    monitors, the obstacle-flag runs so far, how many scheduled faults were applied, how many
+    samples were saved and the wall time spent. Nothing in a run draws random numbers yet, so
+    the step count is the whole random-number state (a counter-based stream keyed by it)."""
+
+    steps: int
+    state: np.ndarray
+    params: Params
+    monitor: Monitor
+    active_runs: list
+    faults_done: int
+    saved_samples: int
+    wall_time_s: float
+
+
+def _begin(p: Params, w: Watch, x0, resume: Snapshot | None, emit):
+    """Where a run starts: the fields of ``resume``, or step 0 with the initial state checked
+    and its sample given to ``emit``; and the failure at t = 0 (or None)."""
+    if resume is not None:
+        k, x, p, mon, runs, faults_done, saved, wall0 = resume
+        return k, x, p, mon, [list(r) for r in runs], faults_done, saved, wall0, None
+    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
+    code, agent, axis, act0, rec0 = initial_record(x0, prepare(p), w, mon)
+    emit(rec0)
+    runs: list = []
+    extend_runs(runs, [act0], 0)
+    failure = None if code == OK else failure_event(code, agent, axis, 0.0)
+    return 0, x0, p, mon, runs, 0, 1, 0.0, failure
 
 
 def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
               save_interval: float, progress: Callable[[float, float], None] | None = None,
               chunk_steps: int = 2000, *, faults=(),
-              stop: Callable[[], bool] | None = None) -> RawRun:
+              stop: Callable[[], bool] | None = None,
+              sink: Callable[[Record], None] | None = None,
+              checkpoint: Callable[[Snapshot], None] | None = None,
+              checkpoint_steps: int = 0, resume: Snapshot | None = None) -> RawRun:
     """Run the compiled loop chunk by chunk from x0 for ``duration`` seconds.
 
     ``progress(t, T)`` is called at every chunk boundary. ``faults`` (:mod:`flotilla.faults`)
     are applied at their steps, between chunks. ``stop()``, when given, is asked at every
     chunk boundary; True ends the run there with ``interrupted`` set (everything so far is
     kept).
+
+    ``sink(record)``, when given, receives the samples of every chunk as they are made
+    (the initial sample first) instead of the run keeping them (``RawRun.record`` is then
+    None): memory then does not grow with the duration. ``checkpoint(snapshot)`` is called
+    every ``checkpoint_steps`` steps (chunks end there; results do not depend on where chunks
+    end) and when ``stop()`` ends the run. ``resume`` continues from such a snapshot (x0 is
+    then unused): the samples, monitors and metrics equal those of a run that never stopped.
     """
     start = _time.perf_counter()
-    ep = prepare(p)
     n_total = int(round(duration / dt))
     save_every = max(1, int(round(save_interval / dt)))
-    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
-    code, agent, axis, act0, rec0 = initial_record(x0, ep, w, mon)
-    records = [rec0]
-    runs: list = []
-    extend_runs(runs, [act0], 0)
-    failure = None
-    x = x0
-    k = 0
-    if code != OK:
-        failure = failure_event(code, agent, axis, 0.0)
-    pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])
+    records: list = []
+    emit = records.append if sink is None else sink
+    k, x, p, mon, runs, faults_done, saved, wall0, failure = _begin(p, w, x0, resume, emit)
+    ep = prepare(p)
+    pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])[faults_done:]
+    every = checkpoint_steps if checkpoint is not None and checkpoint_steps > 0 else 0
+    next_ck = (k // every + 1) * every if every else n_total + 1
+
+    def snapshot():
+        return Snapshot(k, x.copy(), p, Monitor(*[a.copy() for a in mon]),
+                        [list(r) for r in runs], faults_done, saved,
+                        wall0 + _time.perf_counter() - start)
+
     interrupted = False
     while failure is None and k < n_total:
         if stop is not None and stop():
@@ -257,26 +301,35 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
             break
         if pending and pending[0][0] == k:  # a fault, then the loop's check of the new state
             x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
+            faults_done += 1
             ep = prepare(p)  # a fault may change the parameters
             code, agent, axis = observe_state(k, dt, x, ep, w, mon)
             if code != OK:
                 failure = failure_event(code, agent, axis, k * dt)
             continue
-        n = min(chunk_steps, n_total - k, pending[0][0] - k if pending else n_total)
+        n = min(chunk_steps, n_total - k, pending[0][0] - k if pending else n_total,
+                next_ck - k)
         x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, ep, w,
                                                                mon)
-        records.append(rec)
+        emit(rec)
+        saved += rec.time.size
         extend_runs(runs, act, k + 1)
         k += done
         if progress is not None:
             progress(k * dt, n_total * dt)
         if code != OK:
             failure = failure_event(code, agent, axis, t_ev)
+        elif k == next_ck:
+            if k < n_total:
+                checkpoint(snapshot())
+            next_ck += every
+    if interrupted and checkpoint is not None:
+        checkpoint(snapshot())
     integrals = unpack(x, p.offsets.shape[0], p.rbf_centres.shape[0]).integrals.copy()
-    return RawRun(concat_records(records), mon, runs, failure, k, _time.perf_counter() - start,
-                  x, integrals, interrupted, p)
+    record = concat_records(records) if sink is None else None
+    return RawRun(record, mon, runs, failure, k, wall0 + _time.perf_counter() - start,
+                  x, integrals, interrupted, p, saved)
 
 
 __all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "observe_state",
-           "failure_event",
-           "RawRun", "BOUNDARY_MARGIN"]
+           "failure_event", "RawRun", "Snapshot", "BOUNDARY_MARGIN"]

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from flotilla.results import _atomic_write
+from flotilla.files import atomic_write as _atomic_write
 
 
 @pytest.mark.parametrize("mask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])

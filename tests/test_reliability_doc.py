@@ -51,14 +51,27 @@ def render() -> str:
     rows += [
         ("SIGINT, SIGTERM during `flotilla run` (real process, progress bar up)", "2",
          "exit 130 / 143, `metrics.json` status \"interrupted\", `result.nc` loadable"),
+        ("SIGKILL of a real `flotilla run` at random moments (seeded)", "10",
+         "every folder loads (status \"killed\", a warning) with at least the samples of the "
+         "part files present before the kill; `flotilla run --resume` ends bit-identical to "
+         "the uninterrupted run"),
+        ("SIGTERM of a real `flotilla run`, then `--resume`", "1", "bit-identical"),
+        ("SIGKILL, SIGTERM of a real `flotilla run --seeds` batch, then `--resume`", "2",
+         "the killed folder loads; bit-identical"),
+        ("stopped through the API and resumed: a run, a batch, a run with faults, a run "
+         "without a checkpoint", "4", "bit-identical (every variable, every metric but wall "
+         "time)"),
+        ("resume refused: a finished run, an option that changes the run, not a run folder, "
+         "another run's checkpoint, another scenario, another version; a new run into an "
+         "unfinished folder", "7", "exit 2 and one line naming the file, key and value"),
         ("SIGTERM during `flotilla paper`", "1",
          "the method running is saved as interrupted, the later ones are not started"),
         ("crash while writing `result.nc`", "1", "the previous file is left whole"),
         ("`--out` folder already holding results (`run`, `paper`)", "2",
          "exit 2 unless `--force`"),
         ("same scenario twice; 1 vs 2 Numba threads", "2", "bit-identical `result.nc` data"),
-        ("10,000 s run of the paper scenario (`-m slow`)", "1",
-         "completes inside the funnel, memory bounded (see below)"),
+        ("20,000 s vs 2,000 s run of the paper scenario (`-m slow`)", "2",
+         "completes inside the funnel; peak RSS within 1.2 x (see below)"),
     ]
     lines = ["| what was tried | count | outcome |", "| --- | --- | --- |"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]

@@ -213,6 +213,10 @@ def test_a_killed_seeds_batch_resumes_bit_for_bit(tmp_path, batch_reference, sig
     k = kill_run(BATCH, out, 0.3, signum, axis=1)
     if not k.finished:
         assert k.rc in (-signal.SIGKILL, 143)
+        if signum == signal.SIGKILL and any((out / "parts").glob("part-*.npz")):
+            ds, said = load_quietly(out)
+            assert ds.attrs["status"] == "killed" and ds.sizes["time"] >= k.listed_samples
+            assert any("did not finish" in w for w in said)
         done = resume(out, "--threads", "1")
         assert done.returncode == 0, done.stderr.decode()[-2000:]
     assert differences(batch_reference, out) == []
@@ -268,3 +272,26 @@ def test_samples_wait_in_memory_at_most_one_flush(tmp_path, monkeypatch):
     # the initial sample, then one part per chunk of 50 steps (the last chunk and the
     # checkpoint at the stop flush nothing new)
     assert len(list((tmp_path / "each" / "parts").glob("part-*.npz"))) == 1 + 10
+
+
+def test_a_killed_batch_folder_loads(tmp_path):
+    """A --seeds batch killed before it ends: flotilla.load gives the batch Dataset of what
+    was flushed (status killed, with a warning), equal to the finished batch's samples."""
+    from flotilla.batch import simulate_batch
+
+    s = _short()
+    full = simulate_batch(s, seeds=range(3), chunk_steps=170)
+    calls = []
+    simulate_batch(s, seeds=range(3), chunk_steps=170, out=tmp_path / "cut",
+                   stop=lambda: calls.append(1) or len(calls) > 4)
+    for name in ("result.nc", "metrics.csv"):
+        (tmp_path / "cut" / name).unlink()
+    m = json.loads((tmp_path / "cut" / "metrics.json").read_text())
+    header = {**m["resume"], "status": "running", "pid": 2**22 + 12345, "host": "elsewhere"}
+    (tmp_path / "cut" / "metrics.json").write_text(json.dumps(header))
+    with pytest.warns(IncompleteRunWarning, match="status 'killed'"):
+        ds = flotilla.load(tmp_path / "cut")
+    j = ds.sizes["time"]
+    assert ds.attrs["status"] == "killed" and j == 61 and list(ds.seed.values) == [0, 1, 2]
+    assert set(ds.status.values) == {"killed"}
+    np.testing.assert_array_equal(ds.pose.values, full.dataset.pose.values[:, :j])

@@ -44,7 +44,10 @@ def main() -> int:
             subprocess.run(cli("run", *argv, "--out", tmp / name, "--quiet"), env=child_env(),
                            check=True, capture_output=True)
             refs[name] = (tmp / name, time.perf_counter() - t0)
-        rate = 200.0 / refs["run"][1]  # simulated s per wall s (upper bound: includes start)
+        import json
+
+        loop_s = json.loads((tmp / "run" / "metrics.json").read_text())["wall_time_s"]
+        rate = 200.0 / loop_s  # simulated s per wall s of the loop
         rows = []
         for i in range(args.kills):
             kind = "batch" if i % 5 == 4 else "run"

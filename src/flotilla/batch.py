@@ -249,8 +249,7 @@ class BatchResult:
         """Scenario b as a single-run :class:`~flotilla.results.Result` (the dataset and
         metrics that ``flotilla.simulate`` gives for it, without the off-grid last good state
         of a failed run, and with the batch's wall time)."""
-        from .dataset import to_dataset
-        from .results import Result
+        from .dataset import Result, to_dataset
 
         if self._records is None or self.scenarios is None:
             raise ArgumentError("record", False, "a batch run with record=True")
@@ -448,13 +447,36 @@ def resume_batch(folder: str | Path, *, threads: int | None = None,
     start = _time.perf_counter()
     rf = RunFolder.reopen(folder, __version__)
     h = rf.header
-    scs = [from_dict(g, file=src, text=text, name=name) for g, src, text, name in
-           zip(h["scenarios_given"], h["scenario_sources"], h["scenario_texts"],
-               h["scenario_names"])]
+    scs = _rebuild(h)
     got = rf.read_checkpoint()
     rf.restart(None if got is None else _Saved(got[0]["saved_samples"]))
     return _execute(scs, h["seeds"], h["record"], threads, progress, chunk_steps, stop, rf, got,
                     start)
+
+
+def _rebuild(h: dict) -> list[Scenario]:
+    """The scenarios of a batch folder's header."""
+    return [from_dict(g, file=src, text=text, name=name) for g, src, text, name in
+            zip(h["scenarios_given"], h["scenario_sources"], h["scenario_texts"],
+                h["scenario_names"])]
+
+
+def load_unfinished_batch(folder: str | Path) -> xr.Dataset:
+    """The samples of a batch that did not finish (killed, or still running), as the Dataset
+    of a finished batch up to its last flushed part: NaN after a scenario's failure, every
+    scenario's ``status`` ``"killed"`` (or ``"running"``), ``steps`` -1 (not known); warns
+    (:class:`~flotilla.errors.IncompleteRunWarning`)."""
+    from .stream import unfinished_parts
+
+    h, rec, status = unfinished_parts(Path(folder))
+    scs = _rebuild(h)
+    metrics = [{"status": status, "failure": None, "steps": -1} for _ in scs]
+    n_saved = np.isfinite(rec.time).sum(axis=1)
+    save_every = max(1, int(round(scs[0]["simulation"]["save_interval"] / h["dt"])))
+    ds = to_batch_dataset(rec, n_saved, scs, h["seeds"], metrics, [s.initial() for s in scs],
+                          save_every, h["dt"], h["flotilla_version"])
+    ds.attrs["status"] = status
+    return ds
 
 
 class _Saved(NamedTuple):

@@ -1,14 +1,53 @@
-"""The labelled Dataset of a run (``result.nc``): its variables, their units and the
-global attributes that describe the scenario."""
+"""The labelled result of a run: :class:`Result` (the Dataset of ``result.nc`` and the
+metrics), the variables with their units and the global attributes that describe the
+scenario."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from .errors import FailureEvent, SimulationFailure
+from .files import atomic_write
 from .scenario import Scenario
+
+class Result:
+    """One run: ``dataset`` (xarray), ``metrics`` (dict as in metrics.json), ``failure``."""
+
+    def __init__(self, dataset: xr.Dataset, metrics: dict, failure: FailureEvent | None):
+        self.dataset = dataset
+        self.metrics = metrics
+        self.failure = failure
+
+    @property
+    def status(self) -> str:
+        return self.metrics["status"]
+
+    def raise_for_status(self) -> "Result":
+        """Raise :class:`SimulationFailure` if the run ended early; else return self."""
+        if self.failure is not None:
+            raise SimulationFailure(self.failure)
+        return self
+
+    def save(self, out_dir: str | Path) -> Path:
+        """Write ``metrics.json`` and ``result.nc`` into ``out_dir`` (created if needed), each
+        through a temporary file and a rename, so a crash never leaves a truncated file."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
+            path, engine="netcdf4", format="NETCDF4"))
+        text = json.dumps(self.metrics, indent=2, allow_nan=False)
+        atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
+        return out
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        return (f"Result(method={m['method']!r}, status={m['status']!r}, "
+                f"agents={m['n_agents']}, simulated_time={m['simulated_time']:g} s)")
+
 
 #: Variables of result.nc: name -> (dims after time, units, description).
 VARIABLES = {
@@ -76,4 +115,4 @@ def scenario_attrs(scenario: Scenario) -> dict:
     }
 
 
-__all__ = ["VARIABLES", "INTEGRAL_COLUMNS", "to_dataset", "scenario_attrs"]
+__all__ = ["Result", "VARIABLES", "INTEGRAL_COLUMNS", "to_dataset", "scenario_attrs"]

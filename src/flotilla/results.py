@@ -5,52 +5,15 @@ writes ``metrics.json`` and ``result.nc`` (NetCDF4) atomically; :func:`load` rea
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
 import xarray as xr
 
-from .dataset import INTEGRAL_COLUMNS, VARIABLES, scenario_attrs, to_dataset
+from .dataset import INTEGRAL_COLUMNS, VARIABLES, Result, scenario_attrs, to_dataset
 from .engine.loop import initial_state, integrate
-from .errors import FailureEvent, SimulationFailure
 from .faults import describe
-from .files import atomic_write as _atomic_write
 from .scenario import Scenario, load_scenario
-
-class Result:
-    """One run: ``dataset`` (xarray), ``metrics`` (dict as in metrics.json), ``failure``."""
-
-    def __init__(self, dataset: xr.Dataset, metrics: dict, failure: FailureEvent | None):
-        self.dataset = dataset
-        self.metrics = metrics
-        self.failure = failure
-
-    @property
-    def status(self) -> str:
-        return self.metrics["status"]
-
-    def raise_for_status(self) -> "Result":
-        """Raise :class:`SimulationFailure` if the run ended early; else return self."""
-        if self.failure is not None:
-            raise SimulationFailure(self.failure)
-        return self
-
-    def save(self, out_dir: str | Path) -> Path:
-        """Write ``metrics.json`` and ``result.nc`` into ``out_dir`` (created if needed), each
-        through a temporary file and a rename, so a crash never leaves a truncated file."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
-            path, engine="netcdf4", format="NETCDF4"))
-        text = json.dumps(self.metrics, indent=2, allow_nan=False)
-        _atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
-        return out
-
-    def __repr__(self) -> str:
-        m = self.metrics
-        return (f"Result(method={m['method']!r}, status={m['status']!r}, "
-                f"agents={m['n_agents']}, simulated_time={m['simulated_time']:g} s)")
 
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,
@@ -171,8 +134,12 @@ def load(path: str | Path) -> xr.Dataset:
     path = Path(path)
     if path.is_dir():
         if not (path / "result.nc").exists() and (path / "parts").is_dir():
-            from .stream import load_unfinished
+            from .stream import load_unfinished, read_header, sample_axis
 
+            if sample_axis(read_header(path)) == 1:
+                from .batch import load_unfinished_batch
+
+                return load_unfinished_batch(path)
             return load_unfinished(path)
         path = path / "result.nc"
     with xr.open_dataset(path, engine="netcdf4") as ds:

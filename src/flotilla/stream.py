@@ -427,30 +427,38 @@ def unfinished_status(header: dict) -> str:
     return "killed"
 
 
-def load_unfinished(out: Path):
-    """The samples of a run that did not finish (killed, or still running) as the Dataset a
-    finished run would give up to its last flushed part, with status ``"killed"`` or
-    ``"running"``; warns (:class:`~flotilla.errors.IncompleteRunWarning`)."""
+def unfinished_parts(out: Path) -> tuple[dict, Record, str]:
+    """(header, samples of the part files, status) of a run that did not finish; warns
+    (:class:`~flotilla.errors.IncompleteRunWarning`) with what was found."""
     out = Path(out)
     header = read_header(out)
-    rec, problems = read_parts(out)
+    axis = sample_axis(header)
+    rec, problems = read_parts(out, axis)
     if rec is None:
         raise ResultError(out, "the run did not finish and wrote no samples yet "
                           + (f"({'; '.join(problems)})" if problems else "(parts/ is empty)"))
     status = unfinished_status(header)
-    rf = RunFolder(out, header)
-    metrics = {"status": status, "failure": None, "faults": header.get("faults", [])}
-    ds = to_dataset(rec, rf.scenario(), metrics, header["flotilla_version"])
     has_ck = (out / CHECKPOINT).exists()
+    last = float(np.nanmax(rec.time[..., -1]))
     warnings.warn(IncompleteRunWarning(
-        f"{out}: the run did not finish (status {status!r}); loaded {rec.time.size} samples up "
-        f"to t = {rec.time[-1]:g} s of {header['duration']:g} s from the part files"
+        f"{out}: the run did not finish (status {status!r}); loaded {rec.time.shape[axis]} "
+        f"samples up to t = {last:g} s of {header['duration']:g} s from the part files"
         + (f" ({'; '.join(problems)})" if problems else "")
         + (f"; flotilla run --resume {out} continues it" if status == "killed" else "")
         + ("" if has_ck or status != "killed" else " (from the start: no checkpoint yet)")),
-        stacklevel=3)
-    return ds
+        stacklevel=4)
+    return header, rec, status
 
 
-__all__ = ["RunFolder", "load_unfinished", "read_parts", "consolidate", "fingerprint",
+def load_unfinished(out: Path):
+    """The samples of a run that did not finish (killed, or still running) as the Dataset a
+    finished run would give up to its last flushed part, with status ``"killed"`` or
+    ``"running"``; warns (:class:`~flotilla.errors.IncompleteRunWarning`)."""
+    header, rec, status = unfinished_parts(out)
+    metrics = {"status": status, "failure": None, "faults": header.get("faults", [])}
+    return to_dataset(rec, RunFolder(out, header).scenario(), metrics,
+                      header["flotilla_version"])
+
+
+__all__ = ["RunFolder", "load_unfinished", "unfinished_parts", "read_parts", "consolidate", "fingerprint",
            "FLUSH_SECONDS", "FLUSH_BYTES"]

@@ -96,9 +96,11 @@ def resume(out: Path, *extra) -> subprocess.CompletedProcess:
 
 
 def _strip(value):
-    """metrics.json content without wall times (and thread counts)."""
+    """metrics.json content without wall times (the run's and the compile's) and thread
+    counts."""
     if isinstance(value, dict):
-        return {k: _strip(v) for k, v in value.items() if k not in ("wall_time_s", "threads")}
+        return {k: _strip(v) for k, v in value.items()
+                if k not in ("wall_time_s", "compile_time_s", "threads")}
     if isinstance(value, list):
         return [_strip(v) for v in value]
     return value

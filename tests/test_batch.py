@@ -74,7 +74,7 @@ def test_batch_equals_single_runs_bit_for_bit(mixed, mixed_batch):
             assert np.all(np.isnan(ds_b[name].values[b, k:])), (b, name)
         mb = mixed_batch.metrics[b]
         for key, value in single.metrics.items():
-            if key in ("wall_time_s", "saved_samples"):
+            if key in ("wall_time_s", "compile_time_s", "saved_samples"):
                 continue
             assert mb[key] == value, (b, key)
         assert mb["saved_samples"] == k
@@ -127,7 +127,7 @@ def test_metrics_only_and_save_interval(mixed, mixed_batch):
     for m_lean, m_thin, m_full in zip(lean.metrics, thin.metrics,
                                       [mixed_batch.metrics[0], mixed_batch.metrics[2]]):
         for key in m_full:
-            if key not in ("wall_time_s", "saved_samples"):
+            if key not in ("wall_time_s", "compile_time_s", "saved_samples"):
                 assert m_lean[key] == m_full[key] and m_thin[key] == m_full[key], key
         assert m_lean["saved_samples"] == 0
     np.testing.assert_array_equal(thin.dataset.pose.values[0, 1],
@@ -185,7 +185,8 @@ THREADS_SCRIPT = textwrap.dedent("""
     two = simulate_batch(base, seeds=range(5), threads=2, chunk_steps=20)
     same = all(np.array_equal(one.dataset[v].values, two.dataset[v].values, equal_nan=True)
                for v in one.dataset.data_vars if one.dataset[v].dtype.kind == "f")
-    strip = lambda ms: [{k: v for k, v in m.items() if k != "wall_time_s"} for m in ms]
+    strip = lambda ms: [{k: v for k, v in m.items() if k not in ("wall_time_s", "compile_time_s")}
+                        for m in ms]
     print(json.dumps({"threads": [one.info["threads"], two.info["threads"]], "same": same,
                       "metrics_same": strip(one.metrics) == strip(two.metrics)}))
 """)

@@ -30,12 +30,17 @@ def test_paper_writes_every_promised_file(tmp_path, capsys):
         f"{n}.{e}" for n in FIGS for e in ("png", "pdf"))
 
 
-def test_paper_without_matplotlib_still_writes_the_report(tmp_path, monkeypatch, capsys):
+def test_paper_without_matplotlib_refuses_unless_no_figures(tmp_path, monkeypatch, capsys):
+    """matplotlib is a dependency; where it is missing, `paper` refuses before running
+    (exit 2, one line saying what to do) unless --no-figures, which writes the report."""
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     out = tmp_path / "paper"
-    assert main(["paper", "--duration", "2", "--out", str(out), "--quiet"]) == 0
-    assert "pip install 'flotilla[plot]'" in capsys.readouterr().err
-    assert "Figures not written" in (out / "report.md").read_text()
+    assert main(["paper", "--duration", "2", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install matplotlib" in err and "--no-figures" in err and not out.exists()
+    assert main(["paper", "--duration", "2", "--out", str(out), "--quiet",
+                 "--no-figures"]) == 0
+    assert "Figures not written (--no-figures)" in (out / "report.md").read_text()
     assert not (out / "figures").exists()
 
 

@@ -30,7 +30,8 @@ def test_repeated_runs_save_bit_identical_results(short_paper, tmp_path):
         flotilla.simulate(s).save(tmp_path / d)
     assert_same_data(flotilla.load(tmp_path / "a"), flotilla.load(tmp_path / "b"))
     ma, mb = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("a", "b"))
-    ma.pop("wall_time_s"), mb.pop("wall_time_s")
+    for key in ("wall_time_s", "compile_time_s"):
+        ma.pop(key), mb.pop(key)
     assert ma == mb
 
 

@@ -546,8 +546,13 @@ def test_rbf_grid_exit_time(run):
     np.testing.assert_array_equal(np.round(got / run.dt).astype(int), steps)
     # ... and the time to the rounding of that sum.
     np.testing.assert_allclose(got, steps * run.dt, rtol=0.0, atol=ATOL_TIME)
+    # After the transient only (steps whose time t_k >= transient), and the warning from it.
+    late = outside & (run.time[1:, None] >= run.scenario["simulation"]["transient"])
+    late_steps = late.sum(axis=0)
+    got_late = np.array(m["rbf_grid_exit_time_after_transient"], dtype=float)
+    np.testing.assert_array_equal(np.round(got_late / run.dt).astype(int), late_steps)
     warned = any("left the RBF grid" in w for w in m["warnings"])
-    assert warned == bool(steps.max() > 0)
+    assert warned == bool(late_steps.max() * run.dt > 1.0 + ATOL_TIME)
 
 
 def test_max_heading_rate_demand(run):

@@ -130,7 +130,7 @@ def test_save_and_load_round_trip(short_result, tmp_path):
                 "min_distance_to_obstacle_centre", "min_distance_to_obstacle_centre_agent",
                 "min_inter_agent_distance", "min_inter_agent_pair", "obstacle_windows",
                 "tracking_iae", "tracking_itae", "learning_iae", "learning_itae", "error_range",
-                "transient", "settling_time", "funnel_margin", "wall_time_s"):
+                "transient", "settling_time", "funnel_margin", "wall_time_s", "compile_time_s"):
         assert key in m
     # The running integrals end where the metrics say.
     assert m["tracking_iae"] == pytest.approx(ds.tracking_iae.isel(time=-1).values.tolist(),

@@ -54,7 +54,7 @@ the bundled name `paper` asks for them explicitly (`flotilla.parse_scenario("")`
 gives the paper's scenario). The bundled `src/flotilla/scenarios/paper.toml` spells the
 paper's values out, with one fixed draw of initial poses.
 
-Where the paper leaves a value open (`../shared/paper/READING.md`, section 5, "Not stated"),
+Where the paper leaves a value open ([reading.md](reading.md#11-what-the-paper-leaves-open-and-flotillas-defaults)),
 the default is a choice made here, listed in the tables like any other: the horizon
 `simulation.duration` (the obstacle windows end near 380 s), the RK4 step `simulation.dt`,
 the sampling and monitoring keys (`save_interval`, `transient`, `settle_band`, the stall
@@ -131,7 +131,7 @@ to the obstacle repulsion on the upstream face of an obstacle, inside a cone of 
 with magnitude `planner.saddle_gain` times the radial repulsion. It is **not in the paper**:
 with the printed law the VSPs of slots whose path runs through an obstacle's centre (slots 1
 and 5 in front of O1) stall at the saddle of the potential field, and only round-off decides
-what happens next (see `../shared/paper/READING.md`, section 2, "KNOWN LIMITATION").
+what happens next (see [reading.md](reading.md#3-the-saddle-in-front-of-an-obstacle-known-limitation-a-departure), section 3).
 `saddle_remedy = "none"` gives the printed law exactly.
 
 ## Stall detector

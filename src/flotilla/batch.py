@@ -97,7 +97,8 @@ def monitor_at(M, b):
     return Monitor(M.min_obstacle[b], M.min_obstacle_agent[b], M.min_pair[b],
                    M.min_pair_agents[b], M.min_pair_time[b], M.error_min[b], M.error_max[b],
                    M.last_unsettled[b], M.funnel_margin[b], M.grid_out_time[b],
-                   M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b])
+                   M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b],
+                   M.grid_out_late[b])
 
 
 def _at(stacked: NamedTuple, b: int) -> NamedTuple:
@@ -398,7 +399,8 @@ def simulate_batch(scenarios, seeds: Iterable[int] | None = None, *, method: str
     threads : int, optional
         Numba threads for this call (default: the current count, ``NUMBA_NUM_THREADS`` or the
         number of cores). The result does not depend on it.
-    progress : callable, optional
+    progress : bool or callable, optional
+        True: a progress bar on stderr; a callable:
         ``progress(t, T)`` at every chunk boundary, t = the least simulated time of the
         scenarios still running.
     chunk_steps : int
@@ -513,17 +515,37 @@ def _execute(scs, seeds, record, threads, progress, chunk_steps, stop, folder, g
     every = int(round(_common(scs, "simulation.checkpoint_interval") / dt))
     pws = [s.params() for s in scs]
     inis = [s.initial() for s in scs]
+    t0 = _time.perf_counter()
+    fresh = not run_chunk.signatures or not run_batch_chunk.signatures
     bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record, chunk_steps)
+    if not run_batch_chunk.signatures:  # compile (or load) it: n_total = 0 returns at once
+        run_batch_chunk(0, bs.X, bs.steps, 1, 0, dt, bs.save_every, bs.W, bs.M, bs.code,
+                        bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved, bs.EP[0])
+    compile_s = _time.perf_counter() - t0 if fresh else 0.0
+    start += compile_s  # wall times are the runs' own
     wall0 = 0.0
     if got is not None:
         wall0 = _restore(bs, got[0], got[1], folder)
     elif folder is not None and folder.received == 0:
         folder.samples(_slice(bs.rec, 0, int(bs.n_saved.max())))
-    used, interrupted = _run_batch(bs, dt, chunk_steps, threads, progress, stop, folder,
-                                   every, start - wall0)
+    from .progress import resolve
+
+    update, close = resolve(progress, duration, f"{scs[0].name} x{len(scs)}")
+    try:
+        used, interrupted = _run_batch(bs, dt, chunk_steps, threads, update, stop, folder,
+                                       every, start - wall0)
+    finally:
+        close()
     wall = wall0 + _time.perf_counter() - start
     metrics, failures = _batch_metrics(bs, scs, pws, seeds, dt, wall, interrupted, __version__)
-    info = {"flotilla_version": __version__, "threads": used, "wall_time_s": wall,
+    from .dataset import RESULT_FORMAT
+
+    for m in metrics:
+        m["compile_time_s"] = compile_s
+        m["result_format"] = RESULT_FORMAT
+    info = {"flotilla_version": __version__, "result_format": RESULT_FORMAT,
+            "threads": used, "wall_time_s": wall,
+            "compile_time_s": compile_s,
             "duration": float(duration), "dt": float(dt), "n_agents": scs[0].n_agents,
             "record": bool(record),
             "save_interval": float(scs[0]["simulation"]["save_interval"]) if record else None}
@@ -761,7 +783,7 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
         "scenario_data": ("scenario", np.array([json.dumps(s.given) for s in scs], dtype=object),
                           {"description": "the scenario as given (JSON; defaults not filled)"}),
     })
-    from .dataset import scenario_attrs
+    from .dataset import RESULT_FORMAT, scenario_attrs
 
     s0 = scs[0]
     attrs = {
@@ -770,6 +792,7 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
         **scenario_attrs(s0),
         "note": "attributes describe scenario 0; scenario_data holds each scenario",
         "Conventions": "CF-1.8",
+        "result_format": RESULT_FORMAT,
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
 

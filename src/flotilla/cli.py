@@ -102,16 +102,9 @@ def _progress(quiet: bool, total: float, label: str):
     """(callback, close) for a tqdm bar over simulated seconds, shown after 2 s of wall time."""
     if quiet:
         return None, lambda: None
-    from tqdm import tqdm
+    from .progress import bar
 
-    bar = tqdm(total=round(total, 6), unit="s", desc=label, delay=2.0, file=sys.stderr,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
-                          "[{elapsed}<{remaining}]")
-
-    def update(t, _total):
-        bar.update(round(t, 6) - bar.n)
-
-    return update, bar.close
+    return bar(total, label)
 
 
 def _compiled(batch: bool = False) -> bool:
@@ -273,7 +266,19 @@ def _report_run(args, result, stop, out: Path, method: str) -> int:
         return EXIT_FAILED
     if not args.quiet:
         print(f"{method}: completed in {result.metrics['wall_time_s']:.1f} s; results in {out}")
+        print(headline(result.metrics))
     return EXIT_OK
+
+
+def headline(m: dict) -> str:
+    """The headline numbers of one run (as the table of ``flotilla paper``), with the closest
+    AUV pair and when."""
+    text = metrics_table({m["method"]: m})
+    if m["min_inter_agent_pair"] is not None:
+        i, j = m["min_inter_agent_pair"]
+        text += (f"\nclosest AUV pair: agents {i} and {j}, {m['min_inter_agent_distance']:.3f} m "
+                 f"at t = {m['min_inter_agent_time']:.2f} s (every step monitored)")
+    return text
 
 
 def _run_seeds(args, scenario, method, resume: Path | None = None) -> int:
@@ -316,10 +321,7 @@ def _run_seeds(args, scenario, method, resume: Path | None = None) -> int:
               f"'interrupted' for the runs not finished; flotilla run --resume {out} "
               "continues them)", file=sys.stderr)
         return stop.exit_code
-    warned = sum(bool(m["warnings"]) for m in batch.metrics)
-    if warned:
-        print(f"warning: {label}: {warned} of {len(seeds)} runs have warnings (see "
-              f"{out / 'metrics.json'})", file=sys.stderr)
+    _batch_warnings(label, batch.metrics, out)
     kinds = batch.to_json()["failure_kinds"]
     if batch.n_failed:
         print(f"flotilla: {batch.n_failed} of {len(seeds)} runs failed ("
@@ -330,6 +332,20 @@ def _run_seeds(args, scenario, method, resume: Path | None = None) -> int:
         print(f"{method}: {len(seeds)} runs completed in {batch.info['wall_time_s']:.1f} s on "
               f"{batch.info['threads']} threads; results in {out}")
     return EXIT_OK
+
+
+def _batch_warnings(label: str, metrics: list[dict], out: Path) -> None:
+    """One stderr line per kind of warning of a batch, with how many runs have it."""
+    from .metrics import warning_kind
+
+    kinds: dict[str, list[int]] = {}
+    for b, m in enumerate(metrics):
+        for kind in dict.fromkeys(warning_kind(w) for w in m["warnings"]):
+            kinds.setdefault(kind, []).append(b)
+    for kind, runs in kinds.items():
+        shown = ", ".join(str(b) for b in runs[:8]) + (", ..." if len(runs) > 8 else "")
+        print(f"warning: {label}: {len(runs)} of {len(metrics)} runs: {kind} (scenarios "
+              f"{shown}; see {out / 'metrics.json'})", file=sys.stderr)
 
 
 def _apply_threads(args) -> None:
@@ -345,6 +361,7 @@ def cmd_fleet(args) -> int:
     scenario = fleet_scenario(args.n, args.spacing, seed=args.seed, duration=args.duration,
                               obstacles=not args.no_obstacles)
     out = Path(args.out)
+    _refuse_existing([out], args.force)
     if out.parent != Path(""):
         out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(scenario.text)
@@ -352,6 +369,16 @@ def cmd_fleet(args) -> int:
         print(f"{out}: {scenario.n_agents} agents on a {args.spacing:g} m lattice, "
               f"{len(scenario.obstacles)} obstacles, {args.duration:g} s")
     return EXIT_OK
+
+
+def _refuse_existing(files: list[Path], force: bool) -> None:
+    """The one overwrite policy of every command: an output file that exists is refused
+    (exit 2, one line) unless ``--force``."""
+    found = [str(f) for f in files if f.exists()]
+    if found and not force:
+        raise OutputExists(f"--out {found[0]}: exists; pass --force to overwrite it"
+                           + (f" ({len(found)} files would be)" if len(found) > 1 else "")
+                           + ", or choose another name")
 
 
 def metrics_table(results: dict) -> str:
@@ -376,6 +403,13 @@ def metrics_table(results: dict) -> str:
 
 def cmd_paper(args) -> int:
     scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
+    if not args.no_figures:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise ArgumentError("--no-figures", False, "given, or matplotlib installed: the "
+                                "figures need it (a dependency of flotilla, missing here: "
+                                "pip install matplotlib)") from None
     out = Path(args.out)
     _claim([out / method for method in METHODS], args.force)
     _check_room(out, scenario, len(METHODS), args.quiet)
@@ -392,7 +426,9 @@ def cmd_paper(args) -> int:
             failed |= result.failure is not None
     figures = ()
     if stop.signum is None:  # an interrupted paper run stops without figures or report
-        figures, note = _write_figures(datasets, out / "figures")
+        figures, note = ((), "Figures not written (--no-figures); flotilla plot on this "
+                         "folder draws them.") if args.no_figures else \
+            _write_figures(datasets, out / "figures")
         from .report import write_report
 
         write_report(out, scenario, results, datasets,
@@ -426,7 +462,8 @@ def _write_figures(runs: dict, out: Path):
         from .plotting import FIGURES, save_figures
     except (ImportError, MissingDependencyError):
         note = ("Figures not written: matplotlib is not installed "
-                "(pip install 'flotilla[plot]', then flotilla plot on this folder).")
+                "(it is a dependency of flotilla: pip install matplotlib, then flotilla plot on this "
+                "folder).")
         print(f"warning: {note}", file=sys.stderr)
         return (), note
     written = save_figures(runs, out, workers=min(4, os.cpu_count() or 1))
@@ -478,15 +515,18 @@ def cmd_plot(args) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        from .plotting import save_figures
+        from .plotting import FIGURES, save_figures
 
         out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "figures"
+        _refuse_existing([out / f"fig{n:02d}.{fmt}" for n in FIGURES for fmt in args.format],
+                         args.force)
         written = save_figures(runs, out, agent=args.agent, formats=tuple(args.format))
     except (ResultError, MissingDependencyError, ArgumentError) as exc:
         print(f"flotilla: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except ImportError:
-        print("flotilla: error: plotting needs matplotlib: pip install 'flotilla[plot]'",
+        print("flotilla: error: plotting needs matplotlib (a dependency of flotilla, missing "
+              "here): pip install matplotlib",
               file=sys.stderr)
         return EXIT_INPUT
     if not args.quiet:
@@ -503,6 +543,7 @@ def cmd_animate(args) -> int:
         if method not in runs:
             raise ResultError(args.result_dir, f"--method {method}: no result for it; have "
                               f"{', '.join(runs)}")
+        _refuse_existing([Path(args.out)], args.force)
         import matplotlib
 
         matplotlib.use("Agg")
@@ -514,7 +555,8 @@ def cmd_animate(args) -> int:
         print(f"flotilla: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except ImportError:
-        print("flotilla: error: animation needs matplotlib: pip install 'flotilla[plot]'",
+        print("flotilla: error: animation needs matplotlib (a dependency of flotilla, missing "
+              "here): pip install matplotlib",
               file=sys.stderr)
         return EXIT_INPUT
     if not args.quiet:
@@ -565,6 +607,8 @@ def _add_paper_parser(sub) -> None:
     p.add_argument("--strict", action="store_true",
                    help="exit with code 3 if any method's run failed")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--no-figures", action="store_true",
+                   help="write the results and report.md without figures")
     p.add_argument("--force", action="store_true",
                    help="overwrite results already in the output folders")
     p.set_defaults(func=cmd_paper)
@@ -578,6 +622,8 @@ def _add_plot_parser(sub) -> None:
     p.add_argument("result_dir", help="folder with result.nc, or with CNL-FC/, CNL/, NNL/")
     p.add_argument("--out", help="output folder (default RESULT_DIR/figures)")
     p.add_argument("--agent", type=int, default=1, help="agent shown (1-based; default 1)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite figure files already in the output folder")
     p.add_argument("--format", nargs="+", default=["png", "pdf"],
                    choices=("png", "pdf", "svg"), help="file formats (default png pdf)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
@@ -598,6 +644,7 @@ def _add_animate_parser(sub) -> None:
     p.add_argument("--speed", type=float, default=25.0,
                    help="simulated seconds per second of animation (default 25)")
     p.add_argument("--dpi", type=float, default=100.0, help="resolution (default 100)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=cmd_animate)
 
@@ -615,6 +662,7 @@ def _add_fleet_parser(sub) -> None:
                    help="simulation.duration in s (default 100)")
     p.add_argument("--no-obstacles", action="store_true", help="no obstacles")
     p.add_argument("--out", required=True, help="the TOML file to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     p.set_defaults(func=cmd_fleet)
 

@@ -49,6 +49,13 @@ class Result:
                 f"agents={m['n_agents']}, simulated_time={m['simulated_time']:g} s)")
 
 
+#: The layout version of result.nc and metrics.json (attribute / key ``result_format``):
+#: 1 = flotilla 0.1 (no attribute), 2 = flotilla 0.2 (compile_time_s,
+#: rbf_grid_exit_time_after_transient; run folders with parts and checkpoints). Readers of
+#: this version read every format up to it; CHANGELOG.md lists what changed.
+RESULT_FORMAT = 2
+
+
 #: Variables of result.nc: name -> (dims after time, units, description).
 VARIABLES = {
     "pose": (("agent", "axis"), "m, m, rad", "AUV pose eta = [x, y, psi] (earth frame)"),
@@ -98,6 +105,7 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
         **scenario_attrs(scenario),
         "faults": json.dumps(metrics.get("faults", [])),
         "Conventions": "CF-1.8",
+        "result_format": RESULT_FORMAT,
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
@@ -115,4 +123,18 @@ def scenario_attrs(scenario: Scenario) -> dict:
     }
 
 
-__all__ = ["Result", "VARIABLES", "INTEGRAL_COLUMNS", "to_dataset", "scenario_attrs"]
+__all__ = ["Result", "RESULT_FORMAT", "check_format", "VARIABLES", "INTEGRAL_COLUMNS", "to_dataset", "scenario_attrs"]
+
+
+def check_format(attrs: dict, source) -> int:
+    """The result format of a file's attributes (1 when absent: flotilla 0.1); a format newer
+    than this flotilla reads is refused with the version that wrote it."""
+    from .errors import ResultError
+
+    fmt = int(attrs.get("result_format", 1))
+    if fmt > RESULT_FORMAT:
+        raise ResultError(source, f"result_format {fmt} (written by flotilla "
+                          f"{attrs.get('flotilla_version', '?')}); this flotilla reads formats "
+                          f"1-{RESULT_FORMAT}: upgrade flotilla to read it")
+    return fmt
+

@@ -18,6 +18,26 @@ import math
 import numpy as np
 
 
+#: A run warns that velocities left the RBF grid only when some agent spent more than this
+#: long outside it after ``simulation.transient``: start-up from rest off the slots drives
+#: the velocities beyond any grid sized for cruising (the paper's run does so for 0.96 s in
+#: its first second, every seed too), and that excursion is part of the transient the
+#: error ranges already exclude. After the transient, the paper's run leaves the grid for
+#: 0.3 s (agents 2 and 5 at their close pass near 13.7 s, each method); a second or more
+#: outside means the network is not learning f where the vehicle actually goes. The times are
+#: in metrics.json either way.
+GRID_WARN_SECONDS = 1.0
+
+
+def warning_kind(text: str) -> str:
+    """The kind of a warning of metrics.json: its text with the numbers replaced by ``#`` and
+    what follows the first ``(`` or ``;`` dropped (the kind, without agents and times)."""
+    import re
+
+    kind = re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", text)
+    return re.split(r"[(;]", kind, maxsplit=1)[0].strip()
+
+
 def _finite_or_none(x):
     x = float(x)
     return x if math.isfinite(x) else None
@@ -50,12 +70,14 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
     else:
         error_range = None
     grid_exit = [float(x) for x in mon.grid_out_time]
+    grid_late = [float(x) for x in mon.grid_out_late]
     warnings = []
-    if max(grid_exit, default=0.0) > 0.0:
-        worst = int(np.argmax(mon.grid_out_time))
+    if max(grid_late, default=0.0) > GRID_WARN_SECONDS:
+        worst = int(np.argmax(mon.grid_out_late))
         warnings.append(
-            f"velocities left the RBF grid for up to {max(grid_exit):.2f} s "
-            f"(agent {worst + 1}); f is not learnt there (see rbf.u_range/v_range/r_range)")
+            f"velocities left the RBF grid for up to {max(grid_late):.2f} s after the "
+            f"transient (t >= {sim['transient']:g} s; agent {worst + 1}); f is not learnt "
+            "there (see rbf.u_range/v_range/r_range)")
     stalls = [{"agent": i + 1, "onset": float(t)} for i, t in enumerate(mon.stall_onset)
               if not np.isnan(t)]
     for s in stalls:
@@ -93,6 +115,7 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         "settle_band": float(sim["settle_band"]),
         "funnel_margin": _finite_or_none(mon.funnel_margin[0]),
         "rbf_grid_exit_time": grid_exit,
+        "rbf_grid_exit_time_after_transient": grid_late,
         "max_heading_rate_demand": [float(x) for x in mon.max_heading_rate],
         "max_control": [[float(x) for x in row] for row in mon.max_control],
         "stalls": stalls,

@@ -5,12 +5,15 @@ writes ``metrics.json`` and ``result.nc`` (NetCDF4) atomically; :func:`load` rea
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Callable
 
 import xarray as xr
 
-from .dataset import INTEGRAL_COLUMNS, VARIABLES, Result, scenario_attrs, to_dataset
+from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_format,
+                      scenario_attrs,
+                      to_dataset)
 from .engine.loop import initial_state, integrate
 from .faults import describe
 from .scenario import Scenario, load_scenario
@@ -23,7 +26,9 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
              out: str | Path | None = None) -> Result:
     """Run a scenario (a :class:`Scenario`, a TOML path or a bundled name).
 
-    ``method`` overrides ``simulation.method``. Failures during the run
+    ``method`` overrides ``simulation.method``. ``progress``: True shows a progress bar on
+    stderr, False or None nothing, a callable ``progress(t, T)`` is called at every chunk
+    boundary. Failures during the run
     are results: the returned :class:`Result` has ``status == "failed"`` and keeps everything
     up to the event. ``faults`` are injected faults (:mod:`flotilla.faults`). ``stop()`` is
     asked at every chunk boundary; True ends the run there with ``status == "interrupted"``.
@@ -43,16 +48,19 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
         scenario = scenario.with_method(method)
     p, w = scenario.params()
     ini = scenario.initial()
-    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
+    with _compiling() as compile_s:
+        x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"],
+                           ini["vsp_velocity"])
     if out is None:
         raw = _integrate(scenario, p, w, x0, progress, chunk_steps, faults, stop)
-        metrics = _metrics(raw, scenario, p, faults, __version__)
+        metrics = _metrics(raw, scenario, p, faults, __version__, compile_s[0])
         ds = to_dataset(raw.record, scenario, metrics, __version__)
         return Result(ds, metrics, raw.failure)
     from .stream import RunFolder
 
     folder = RunFolder.create(out, scenario, [describe(f) for f in faults], __version__)
-    return _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, None)
+    return _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, None,
+                     compile_s[0])
 
 
 def resume(folder: str | Path, progress: Callable[[float, float], None] | None = None,
@@ -86,21 +94,45 @@ def resume(folder: str | Path, progress: Callable[[float, float], None] | None =
     snap = rf.load_checkpoint()
     rf.restart(snap)
     p, w = sc.params()
-    x0 = None
-    if snap is None:
-        ini = sc.initial()
+    ini = sc.initial()
+    with _compiling() as compile_s:  # also compiles (or loads) the engine before the run
         x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"],
                            ini["vsp_velocity"])
-    return _streamed(rf, sc, p, w, x0, progress, chunk_steps, faults, stop, snap)
+    return _streamed(rf, sc, p, w, None if snap is not None else x0, progress, chunk_steps,
+                     faults, stop, snap, compile_s[0])
 
 
 def _integrate(scenario, p, w, x0, progress, chunk_steps, faults, stop, **stream):
+    from .progress import resolve
+
     sim = scenario["simulation"]
-    return integrate(p, w, x0, sim["dt"], sim["duration"], sim["save_interval"], progress,
-                     chunk_steps, faults=faults, stop=stop, **stream)
+    update, close = resolve(progress, sim["duration"], f"{scenario.name} {scenario.method}")
+    try:
+        return integrate(p, w, x0, sim["dt"], sim["duration"], sim["save_interval"], update,
+                         chunk_steps, faults=faults, stop=stop, **stream)
+    finally:
+        close()
 
 
-def _metrics(raw, scenario, p, faults, version) -> dict:
+class _compiling:
+    """``with _compiling() as s:`` times the block into ``s[0]`` when the engine's compiled
+    entry point is not yet loaded in this process (the block then compiles it, or loads it
+    from Numba's on-disk cache); 0.0 otherwise."""
+
+    def __enter__(self):
+        from .engine.loop import run_chunk
+
+        self.fresh = not run_chunk.signatures
+        self.box = [0.0]
+        self.t0 = time.perf_counter()
+        return self.box
+
+    def __exit__(self, *exc):
+        if self.fresh:
+            self.box[0] = time.perf_counter() - self.t0
+
+
+def _metrics(raw, scenario, p, faults, version, compile_s: float = 0.0) -> dict:
     from .metrics import compute
 
     status = ("failed" if raw.failure is not None else "interrupted" if raw.interrupted
@@ -108,17 +140,20 @@ def _metrics(raw, scenario, p, faults, version) -> dict:
     metrics = compute(raw, scenario, raw.params or p, scenario["simulation"]["dt"], status)
     metrics["faults"] = [describe(f) for f in faults]
     metrics["flotilla_version"] = version
+    metrics["compile_time_s"] = float(compile_s)
+    metrics["result_format"] = RESULT_FORMAT
     return metrics
 
 
-def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, snap) -> Result:
+def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, snap,
+              compile_s: float = 0.0) -> Result:
     """Run (or go on with) a run whose samples stream into ``folder`` (a RunFolder)."""
     sim = scenario["simulation"]
     steps = int(round(sim["checkpoint_interval"] / sim["dt"]))
     raw = _integrate(scenario, p, w, x0, progress, chunk_steps, faults, stop,
                      sink=folder.samples, checkpoint=folder.checkpoint, checkpoint_steps=steps,
                      resume=snap)
-    metrics = _metrics(raw, scenario, p, faults, folder.header["flotilla_version"])
+    metrics = _metrics(raw, scenario, p, faults, folder.header["flotilla_version"], compile_s)
     folder.finish(metrics, scenario)
     ds = xr.open_dataset(folder.out / "result.nc", engine="netcdf4")
     return Result(ds, metrics, raw.failure)
@@ -143,6 +178,7 @@ def load(path: str | Path) -> xr.Dataset:
             return load_unfinished(path)
         path = path / "result.nc"
     with xr.open_dataset(path, engine="netcdf4") as ds:
+        check_format(ds.attrs, path)
         return ds.load()
 
 

@@ -180,6 +180,7 @@ class Monitor(NamedTuple):
     stall_onset: np.ndarray  #: (N,) time a stall event began (NaN: none)
     max_heading_rate: np.ndarray  #: (N,) max |psi_d_dot|, rad/s
     max_control: np.ndarray  #: (N, 3) max |mu|
+    grid_out_late: np.ndarray  #: (N,) time with nu outside the RBF grid box at t >= transient
 
 
 def new_monitor(n: int, k: int) -> Monitor:
@@ -187,7 +188,7 @@ def new_monitor(n: int, k: int) -> Monitor:
         np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
         np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
         np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
-        np.zeros((n, 3)))
+        np.zeros((n, 3)), np.zeros(n))
 
 
 class Record(NamedTuple):

@@ -155,6 +155,8 @@ def agent_monitors(t, dt, s, e, m, acc, mass, psi_d_dot, w, mon):
             nu = s.velocity[i, a]
             if nu < w.grid_lo[a] or nu > w.grid_hi[a]:
                 mon.grid_out_time[i] += dt
+                if t >= w.transient:
+                    mon.grid_out_late[i] += dt
                 break
         mon.max_heading_rate[i] = max(mon.max_heading_rate[i], abs(psi_d_dot[i]))
         speed = np.sqrt(s.vsp_velocity[i, 0] ** 2 + s.vsp_velocity[i, 1] ** 2)

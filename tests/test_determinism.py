@@ -36,10 +36,21 @@ def test_repeated_runs_save_bit_identical_results(short_paper, tmp_path):
 
 
 def test_one_and_two_threads_give_bit_identical_results(tmp_path):
+    """A --seeds batch runs its scenarios on a pool of threads (a single run has no parallel
+    loop, so only a batch can show a thread-count dependence): 1 and 2 threads give the same
+    data, and the batch really used that many threads."""
     for threads in ("1", "2"):
         env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), NUMBA_NUM_THREADS=threads)
         proc = subprocess.run([sys.executable, "-m", "flotilla.cli", "run", "paper",
-                               "--duration", "1", "--out", str(tmp_path / threads), "--quiet"],
+                               "--seeds", "0:4", "--duration", "1", "--out",
+                               str(tmp_path / threads), "--quiet"],
                               capture_output=True, text=True, timeout=600, env=env)
         assert proc.returncode == 0, proc.stderr
-    assert_same_data(flotilla.load(tmp_path / "1"), flotilla.load(tmp_path / "2"))
+        used = json.loads((tmp_path / threads / "metrics.json").read_text())["threads"]
+        assert used == int(threads)
+    a, b = flotilla.load(tmp_path / "1"), flotilla.load(tmp_path / "2")
+    assert a.sizes["scenario"] == 4
+    for name in a.data_vars:
+        x, y = a[name].values, b[name].values
+        same = np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else (x == y).all()
+        assert same, name

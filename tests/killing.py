@@ -49,13 +49,14 @@ class Kill(NamedTuple):
 
 
 def kill_run(argv: list, out: Path, delay: float, signum: int = signal.SIGKILL,
-             axis: int = 0, timeout: float = 300.0) -> Kill:
-    """Start ``flotilla run *argv --out out --quiet``, wait until its folder exists (the run
-    has started), then ``delay`` seconds more, and send ``signum``."""
+             axis: int = 0, timeout: float = 300.0, wait_for: str = "metrics.json") -> Kill:
+    """Start ``flotilla run *argv --out out --quiet``, wait until ``out/wait_for`` exists
+    (the folder's metrics.json: the run has started; checkpoint.npz: it has checkpointed),
+    then ``delay`` seconds more, and send ``signum``."""
     proc = subprocess.Popen(cli("run", *argv, "--out", out, "--quiet"), env=child_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + timeout  # a cold Numba cache compiles first
-    while not (out / "metrics.json").exists() and proc.poll() is None:
+    while not (out / wait_for).exists() and proc.poll() is None:
         if time.monotonic() > deadline:
             proc.kill()
             raise TimeoutError(f"{out}: the run did not start")

@@ -73,7 +73,7 @@ def _directory(path: Path) -> str:
 
 
 def _missing(path: Path) -> str:
-    return f"<file> = {str(path)!r}: an existing TOML file or a bundled scenario (paper)"
+    return f"<file> = {str(path)!r}: an existing TOML file or a bundled scenario (fleet100, paper, survey4)"
 
 
 def _too_many_agents(path: Path) -> str:

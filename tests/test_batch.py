@@ -21,6 +21,7 @@ import xarray as xr
 import flotilla
 from flotilla.batch import parse_seeds, set_threads, simulate_batch, with_seed
 from flotilla.cli import main
+from flotilla.dataset import stacked
 from flotilla.errors import ArgumentError, ScenarioError
 
 SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
@@ -95,10 +96,11 @@ def test_batch_result_labels(mixed_batch, one_second):
     # seeds 0, 1, 2 drawn; the tight scenario keeps the file's poses (-1)
     assert ds.seed.values.tolist() == [0, 1, -1, 2]
     assert mixed_batch.seeds == [0, 1, -1, 2]
-    assert ds.pose.dims == ("scenario", "time", "agent", "axis")
-    np.testing.assert_array_equal(ds.initial_pose.values[2],
+    assert ds.position.dims == ("scenario", "time", "agent", "xy")
+    assert ds.heading.dims == ("scenario", "time", "agent")
+    np.testing.assert_array_equal(stacked_initial(ds)[2],
                                   np.array(one_second["initial"]["pose"]))
-    np.testing.assert_array_equal(ds.pose.values[:, 0], ds.initial_pose.values)
+    np.testing.assert_array_equal(stacked(ds, "pose").values[:, 0], stacked_initial(ds))
     table = mixed_batch.table
     assert list(table.index) == [0, 1, 2, 3]
     assert table.loc[2, "failure_kind"] == "left_funnel"
@@ -119,10 +121,10 @@ def test_metrics_only_and_save_interval(mixed, mixed_batch):
     pick = [mixed[0], mixed[2]]
     lean = simulate_batch(pick, record=False)
     thin = simulate_batch(pick, save_interval=0.5)
-    assert "pose" not in lean.dataset and lean.dataset.sizes["time"] == 0
+    assert "position" not in lean.dataset and lean.dataset.sizes["time"] == 0
     with pytest.raises(ArgumentError, match="record"):
         lean.result(0)
-    assert lean.dataset.initial_pose.shape == (2, 10, 3)
+    assert stacked_initial(lean.dataset).shape == (2, 10, 3)
     np.testing.assert_array_equal(thin.dataset.time.values, [0.0, 0.5, 1.0])
     for m_lean, m_thin, m_full in zip(lean.metrics, thin.metrics,
                                       [mixed_batch.metrics[0], mixed_batch.metrics[2]]):
@@ -130,8 +132,8 @@ def test_metrics_only_and_save_interval(mixed, mixed_batch):
             if key not in ("wall_time_s", "compile_time_s", "saved_samples"):
                 assert m_lean[key] == m_full[key] and m_thin[key] == m_full[key], key
         assert m_lean["saved_samples"] == 0
-    np.testing.assert_array_equal(thin.dataset.pose.values[0, 1],
-                                  mixed_batch.dataset.pose.sel(time=0.5).values[0])
+    np.testing.assert_array_equal(stacked(thin.dataset, "pose").values[0, 1],
+                                  stacked(mixed_batch.dataset, "pose").sel(time=0.5).values[0])
 
 
 def test_batch_of_seeds_from_one_scenario(one_second):
@@ -221,7 +223,7 @@ def test_cli_run_seeds_writes_one_labelled_result(tmp_path, capsys):
     assert len(csv) == 4
     ds = flotilla.load(out)
     assert ds.sizes["scenario"] == 3 and ds.seed.values.tolist() == [0, 1, 2]
-    assert ds.pose.dims == ("scenario", "time", "agent", "axis")
+    assert ds.position.dims == ("scenario", "time", "agent", "xy")
     assert ds.attrs["title"].startswith("flotilla batch")
 
 
@@ -237,7 +239,7 @@ def test_cli_run_seeds_metrics_only_and_failures(tmp_path, capsys):
     data = json.loads((out / "metrics.json").read_text())
     assert data["failed"] == 2 and data["failure_kinds"] == {"left_funnel": 2}
     assert data["record"] is False
-    assert "pose" not in flotilla.load(out)
+    assert "position" not in flotilla.load(out)
 
 
 def test_cli_rejects_bad_batch_arguments(tmp_path, capsys):
@@ -265,6 +267,13 @@ def test_stop_ends_the_batch_at_a_chunk_boundary_with_status_interrupted(one_sec
     assert [m["status"] for m in full.metrics] == ["completed", "completed"]
     # Up to the stop, the interrupted batch is the full one.
     n = batch.dataset.sizes["time"]
-    a = batch.dataset["pose"].isel(time=slice(0, 5)).values
-    b = full.dataset["pose"].isel(time=slice(0, 5)).values
+    a = stacked(batch.dataset, "pose").isel(time=slice(0, 5)).values
+    b = stacked(full.dataset, "pose").isel(time=slice(0, 5)).values
     assert n >= 5 and np.array_equal(a, b)
+
+
+def stacked_initial(ds):
+    """The batch's initial poses [x, y, psi] (scenario, agent, 3) from their two parts."""
+    return np.concatenate([ds.initial_position.values, ds.initial_heading.values[..., None]],
+                          axis=-1)
+

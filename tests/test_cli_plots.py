@@ -26,6 +26,10 @@ def test_paper_writes_every_promised_file(tmp_path, capsys):
     for name in FIGS:
         assert f"(figures/{name}.png)" in text
     assert "## Comparison with the paper" in text and "42.46" in text
+    # criteria stated, readers sent to the project's own docs, no path of this machine
+    assert "A row \"agrees\" when our number meets the criterion of its kind" in text
+    assert "READING.md" not in text and "../shared" not in text
+    assert "(bundled scenario `paper`)" in text and "site-packages" not in text
     assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
         f"{n}.{e}" for n in FIGS for e in ("png", "pdf"))
 

@@ -74,7 +74,8 @@ def test_fault_gives_its_failure(three, clean, fault, kind, agent, axis, t_lo, t
     assert json.loads(ds.attrs["faults"]) == m["faults"]
     before = ds.time.values <= fault.time
     assert before.sum() == round(fault.time / 0.1) + 1  # every sample up to the fault
-    for name in ("pose", "velocity", "tracking_error", "control", "vsp_position"):
+    for name in ("position", "heading", "linear_velocity", "yaw_rate", "tracking_error_position",
+                 "tracking_error_heading", "control_force", "control_moment", "vsp_position"):
         np.testing.assert_array_equal(ds[name].values[before],
                                       clean.dataset[name].values[:before.sum()], err_msg=name)
     assert ds.time.values[-1] <= f.time

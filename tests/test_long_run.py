@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import flotilla
+from flotilla.dataset import stacked
 
 ROOT = Path(__file__).resolve().parent.parent
 CHILD = """
@@ -50,12 +51,12 @@ def test_twenty_thousand_seconds_in_the_memory_of_two_thousand(tmp_path):
     print(f"\n20,000 s: wall {long['wall_time_s']:.1f} s, peak RSS {long_rss / 2**20:.0f} MiB "
           f"(2,000 s run: {short_rss / 2**20:.0f} MiB), {samples} samples, result.nc "
           f"{size / 2**20:.0f} MiB, funnel margin {long['funnel_margin']:.4f}, final "
-          f"max |e1| {float(abs(ds.tracking_error.isel(time=-1)).max()):.3g}")
+          f"max |e1| {float(abs(stacked(ds, 'tracking_error').isel(time=-1)).max()):.3g}")
     assert long["status"] == "completed" and long["simulated_time"] == 2e4
     assert samples == 200_001
     # The error stays inside the funnel all along (checked every step) and at the end.
     assert long["funnel_margin"] > 0
-    assert float(abs(ds.tracking_error.isel(time=-1)).max()) < float(ds.funnel.isel(time=-1))
-    assert np.all(np.isfinite(ds.pose.isel(time=slice(-1000, None)).values))
+    assert float(abs(stacked(ds, 'tracking_error').isel(time=-1)).max()) < float(ds.funnel.isel(time=-1))
+    assert np.all(np.isfinite(ds.position.isel(time=slice(-1000, None)).values))
     # Bounded: ten times the duration, not more than 1.2 times the memory.
     assert long_rss <= 1.2 * short_rss, (long_rss, short_rss)

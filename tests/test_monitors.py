@@ -53,6 +53,7 @@ import numpy as np
 import pytest
 
 import flotilla
+from flotilla.dataset import stacked
 
 sys.path.insert(0, os.path.dirname(__file__))
 import twin  # noqa: E402
@@ -297,9 +298,9 @@ def runs(tmp_path_factory):
             cache[name] = types.SimpleNamespace(
                 name=name, scenario=sc, method=method, metrics=res.metrics,
                 dt=float(sc["simulation"]["dt"]), time=ds.time.values,
-                pose=ds.pose.values, velocity=ds.velocity.values,
-                error=ds.tracking_error.values, funnel=ds.funnel.values,
-                control=ds.control.values, q=ds.vsp_position.values, p=ds.vsp_velocity.values,
+                pose=stacked(ds, "pose").values, velocity=stacked(ds, "velocity").values,
+                error=stacked(ds, "tracking_error").values, funnel=ds.funnel.values,
+                control=stacked(ds, "control").values, q=ds.vsp_position.values, p=ds.vsp_velocity.values,
                 obstacles=np.array(sc.obstacles, dtype=float).reshape(-1, 3), n=sc.n_agents)
         return cache[name]
 

@@ -122,7 +122,7 @@ def test_results_carry_their_format(short_result, tmp_path):
         nc.delncattr("result_format")
     old = flotilla.load(tmp_path)
     assert "result_format" not in old.attrs
-    np.testing.assert_array_equal(old.pose.values, short_result.dataset.pose.values)
+    np.testing.assert_array_equal(old.position.values, short_result.dataset.position.values)
     with netCDF4.Dataset(tmp_path / "result.nc", "a") as nc:  # from a future flotilla
         nc.setncattr("result_format", RESULT_FORMAT + 1)
     with pytest.raises(ResultError, match=f"result_format {RESULT_FORMAT + 1} .*reads formats "

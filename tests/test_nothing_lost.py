@@ -48,7 +48,7 @@ def test_stop_at_a_chunk_boundary_keeps_everything_so_far(short_paper, tmp_path)
     assert float(r.dataset.time[-1]) == pytest.approx(1.0)
     # The first second is the same as in an uninterrupted run (bit for bit).
     full = flotilla.simulate(short_paper.with_value("simulation.duration", 1.0))
-    np.testing.assert_array_equal(r.dataset.pose.values, full.dataset.pose.values)
+    np.testing.assert_array_equal(r.dataset.position.values, full.dataset.position.values)
     r.save(tmp_path)
     assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "interrupted"
     assert flotilla.load(tmp_path).attrs["status"] == "interrupted"
@@ -118,7 +118,7 @@ def test_signal_during_the_progress_bar_leaves_a_loadable_partial_result(signum,
     ds = flotilla.load(out)
     assert ds.attrs["status"] == "interrupted"
     assert float(ds.time[-1]) == pytest.approx(m["simulated_time"])
-    assert np.all(np.isfinite(ds.pose.values))
+    assert np.all(np.isfinite(ds.position.values))
     # the checkpoint and the part files stay for `flotilla run --resume`; no temporary files
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "metrics.json", "parts",
                                                      "result.nc"]
@@ -206,7 +206,9 @@ def test_a_result_that_would_not_fit_is_refused_with_the_numbers(tmp_path, capsy
     out = tmp_path / "big"
     assert main(["run", "paper", "--duration", "100", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    need = result_bytes(flotilla.load_scenario("paper").with_value("simulation.duration", 100.0))
+    # a streamed run needs its result twice for a moment (the part files and result.nc)
+    need = 2 * result_bytes(flotilla.load_scenario("paper").with_value("simulation.duration",
+                                                                       100.0))
     assert f"about {need / 2**20:,.0f} MiB" in err and "1 MiB free" in err
     assert not out.exists()
     # the estimate is the size of the file a run writes (uncompressed NetCDF4), to 5 %

@@ -48,11 +48,20 @@ def test_fig02_trajectories(paper_datasets):
     circles = [p for p in ax.patches if type(p).__name__ == "Circle"]
     polygons = [p for p in ax.patches if type(p).__name__ == "Polygon"]
     assert len(circles) == 2 * N_OBSTACLES  # disc and R_s ring
-    assert len(polygons) == 4  # formation outline at four instants
+    # one formation outline per time label; on this 20 s run the fleet moves too little for
+    # four labels to fit (tests/test_figures_numbers.py checks that they never overlap)
+    assert 1 <= len(polygons) == len(ax.texts) <= 4
+    assert all(t.get_text().endswith(" s") for t in ax.texts)
     # obstacles to scale: the patch radius is the scenario's
     assert sorted(c.radius for c in circles)[:3] == [10.0, 15.0, 20.0]
     assert ax.get_aspect() == 1.0
     assert "CNL-FC" in ax.get_title()
+
+
+def test_fig02_given_instants(paper_datasets):
+    fig = plotting.fig02_trajectories(paper_datasets, instants=(5.0, 10.0, 15.0))
+    (ax,) = _axes(fig)
+    assert [t.get_text() for t in ax.texts] == ["5 s", "10 s", "15 s"]
 
 
 def test_fig03_obstacle_distances(paper_datasets):
@@ -66,18 +75,22 @@ def test_fig03_obstacle_distances(paper_datasets):
         assert f"O_{k + 1}" in ax.get_ylabel()
         radius = [line for line in ax.lines if np.ptp(line.get_ydata()) == 0][0].get_ydata()[0]
         assert radius == (40.0, 20.0, 10.0)[k]
-    # the plotted minimum matches the metrics' (saved samples vs every step)
+    # in-memory datasets carry no metrics: the minimum says it is over the saved samples
     text = axes[0].texts[0].get_text()
-    assert text.startswith("min ")
+    assert text.startswith("min over saved samples ")
 
 
 def test_fig04_inter_agent_distances(paper_datasets):
     fig = plotting.fig04_inter_agent_distances(paper_datasets)
     top, bottom = _axes(fig)
     _check_labels(fig)
-    assert len(top.lines) == N_PAIRS + 1  # all pairs + R_s
+    assert len(top.lines) == N_PAIRS + 1 + 1  # all pairs, the closest pair per sample, R_s
+    assert "all 45 pairs" in top.get_title()
     assert len(bottom.lines) == N_AGENTS + 1 + 1  # nearest neighbour per AUV, R_s, marker
     assert bottom.get_yscale() == "log"
+    # the closest-pair line is the lower envelope of the pair lines
+    pairs = np.array([line.get_ydata() for line in top.lines[:N_PAIRS]])
+    np.testing.assert_allclose(top.lines[N_PAIRS].get_ydata(), pairs.min(axis=0))
 
 
 @pytest.mark.parametrize("func, extra, n_axes", [(plotting.fig05_tracking, 1, 6),

@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
 import flotilla
+from flotilla.dataset import stacked
 from flotilla.errors import FAILURE_KINDS
 from flotilla.scenario import SCHEMA, from_dict
 
@@ -146,7 +147,8 @@ def test_accepted_scenario_runs_or_records_a_failure(data):
         assert json.loads((Path(d) / "metrics.json").read_text())["status"] == m["status"]
         ds = flotilla.load(d)
         assert ds.sizes["time"] == r.dataset.sizes["time"] >= 1
-        np.testing.assert_array_equal(ds.pose.values, r.dataset.pose.values)
+        np.testing.assert_array_equal(ds.position.values, r.dataset.position.values)
+        np.testing.assert_array_equal(ds.heading.values, r.dataset.heading.values)
 
 
 @prop("toml_round_trip")
@@ -231,10 +233,11 @@ def test_translating_the_scene_leaves_errors_and_distances_unchanged(data, dx, d
     if a["status"] != "completed":
         assert a["failure"]["kind"] == b["failure"]["kind"]
         return
-    np.testing.assert_allclose(rb.dataset.tracking_error.values, ra.dataset.tracking_error.values,
+    np.testing.assert_allclose(stacked(rb.dataset, 'tracking_error').values,
+                               stacked(ra.dataset, 'tracking_error').values,
                                rtol=0, atol=SHIFT_ATOL)
-    np.testing.assert_allclose(rb.dataset.pose.sel(axis=["x", "y"]).values,
-                               ra.dataset.pose.sel(axis=["x", "y"]).values + [dx, dy],
+    np.testing.assert_allclose(rb.dataset.position.values,
+                               ra.dataset.position.values + [dx, dy],
                                rtol=0, atol=SHIFT_ATOL * 10)  # absolute positions: 1e4 m
     for key in ("min_inter_agent_distance", "min_distance_to_obstacle_centre", "funnel_margin"):
         assert _close(a[key], b[key], 0, SHIFT_ATOL), key

@@ -1,10 +1,12 @@
 """report.md: the comparison table is generated from the metrics (change a metric, the table
-changes), one row per number of the paper's section 6, the scenario and the figures."""
+changes), one row per number of the paper's section 6, each judged by the stated criterion of
+its kind (crafted metrics on both sides of each tolerance), the scenario and the figures."""
 
 import copy
 
 import pytest
 
+import flotilla
 from flotilla import report
 
 
@@ -39,7 +41,9 @@ def test_table_follows_the_metrics(metrics, paper_datasets):
     rows = report.comparison_rows(changed, paper_datasets)
     assert _row(base, "min distance to O1").ours != "43.25"
     assert _row(rows, "min distance to O1").ours == "43.25"
-    assert "differs by 0.79 m (AUV 1; above R_1 = 40 m by 3.25 m)" in _row(rows, "min distance to O1").reason
+    assert ("+0.79 m = +1.9 % of the paper's value (criterion: within 5 %); AUV 1, every step; "
+            "above R_1 = 40 m by 3.25 m") in _row(rows, "min distance to O1").reason
+    assert _row(rows, "min distance to O1").agreement == "agrees"
     assert _row(rows, "mean learning IAE J_f (NNL)").ours == "1234"
     assert _row(rows, "e_11 range, y [m] (CNL)").ours == "[-0.25, 0.5]"
 
@@ -87,3 +91,160 @@ def test_render(paper, metrics, paper_datasets):
     assert "## Comparison with the paper" in text
     text = report.render(paper, metrics, paper_datasets, None, "Figures not written: x.")
     assert "Figures not written: x." in text and "![Fig." not in text
+
+
+def test_cited_reading_sections_exist():
+    """The report cites the project's docs/reading.md by section title: each must exist."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "reading.md").read_text()
+    headings = {line.lstrip("#").strip().split(" ", 1)[1] for line in text.splitlines()
+                if line.startswith("## ")}
+    for title in report.READING.values():
+        assert any(h == title or h.startswith(title + " (") for h in headings), title
+
+
+def test_render_names_no_machine_path(paper, metrics, paper_datasets, tmp_path):
+    text = report.render(paper, metrics, paper_datasets, base=tmp_path)
+    assert "../shared" not in text and "READING.md" not in text
+    assert "docs/reading.md" in text
+    assert "Scenario `paper` (bundled scenario `paper`)" in text
+    assert str(paper.source) not in text and ".venv" not in text and "site-packages" not in text
+    # a scenario file of the user's is named relative to the report's folder
+    own = tmp_path / "mine.toml"
+    own.write_text(paper.text)
+    mine = flotilla.load_scenario(own)
+    assert report.scenario_origin(mine, base=tmp_path / "out") == "../mine.toml"
+
+
+def test_render_states_the_criteria(paper, metrics, paper_datasets):
+    text = report.render(paper, metrics, paper_datasets)
+    for kind, rule, _ in report.CRITERIA:
+        assert f"- **{kind}**: {rule}" in text
+    rows = report.comparison_rows(metrics, paper_datasets)
+    off = sum(r.agreement == "DISAGREES" for r in rows)
+    assert f"{len(rows) - off} of {len(rows)} rows agree, {off} DISAGREE." in text
+    assert "| quantity | paper | ours | agreement | measured reason |" in text
+
+
+# --- criteria of agreement on crafted metrics -------------------------------------------
+
+N = 10
+
+
+def _crafted() -> dict:
+    """Metrics of three runs whose every number meets the paper's within its criterion."""
+    def one(method, ranges, iae, learning):
+        return {
+            "method": method, "status": "completed", "failure": None, "simulated_time": 500.0,
+            "transient": 10.0, "settle_band": 0.05, "settling_time": [3.0] * N,
+            "min_distance_to_obstacle_centre": list(report.PAPER_MIN_DISTANCE),
+            "min_distance_to_obstacle_centre_agent": [1, 4, 10],
+            "obstacle_windows": [list(w) for w in report.PAPER_WINDOWS],
+            "min_inter_agent_distance": 6.0, "min_inter_agent_pair": [2, 5],
+            "min_inter_agent_time": 13.71,
+            "error_range": [[list(r) for r in ranges] for _ in range(N)],
+            "tracking_iae_mean": iae, "learning_iae_mean": learning[0],
+            "learning_itae_mean": learning[1], "rbf_grid_exit_time": [0.0] * N,
+        }
+    p = report.PAPER_ERROR_RANGE
+    small = [(0.5 * lo, 0.5 * hi) for lo, hi in p["CNL"]]
+    return {"CNL-FC": one("CNL-FC", small, 1.0, report.PAPER_LEARNING["CNL-FC"]),
+            "CNL": one("CNL", p["CNL"], 2.0, (100.0, 1000.0)),
+            "NNL": one("NNL", p["NNL"], 3.0, report.PAPER_LEARNING["NNL"])}
+
+
+def _agreement(metrics, start):
+    return _row(report.comparison_rows(metrics, {}), start).agreement
+
+
+def test_numbers_at_the_paper_values_all_agree():
+    rows = report.comparison_rows(_crafted(), {})
+    assert len(rows) == 19
+    assert [r.quantity for r in rows if r.agreement != "agrees"] == []
+
+
+@pytest.mark.parametrize("key, value, start", [
+    ("learning_iae_mean", 37.91, "mean learning IAE J_f (CNL-FC)"),  # 8.1 x the paper's
+    ("learning_itae_mean", 4235.0, "mean learning ITAE J_f (CNL-FC)"),  # 6.4 x
+    ("learning_iae_mean", 37.91, "ordering of mean learning"),  # ratio 16.7, the paper's 135
+    ("settling_time", [312.8] * N, "CNL-FC e_11 convergence"),  # the issue's 1.2 / 312.8
+    ("settling_time", [None] * N, "CNL-FC e_11 convergence"),  # never held
+    ("min_inter_agent_distance", 0.0, "min distance between AUVs"),
+    ("tracking_iae_mean", 2.5, "ordering of mean tracking"),  # CNL < CNL-FC
+    ("obstacle_windows", [[87.0, 149.0], [225.0, 357.0]], "avoidance windows"),
+    ("obstacle_windows", [[70.0, 170.0]], "avoidance windows"),  # one window, the paper two
+])
+def test_numbers_outside_their_criterion_disagree(key, value, start):
+    metrics = _crafted()
+    metrics["CNL-FC"][key] = value
+    assert _agreement(metrics, start) == "DISAGREES"
+
+
+def test_the_issues_learning_row_gives_the_measured_ratio():
+    metrics = _crafted()
+    metrics["CNL-FC"]["learning_iae_mean"] = 37.91
+    row = _row(report.comparison_rows(metrics, {}), "mean learning IAE J_f (CNL-FC)")
+    assert row.ours == "37.91" and "ours / paper = 8.1 (criterion: between 0.5 and 2)" in row.reason
+
+
+@pytest.mark.parametrize("factor, verdict", [(1.99, "agrees"), (2.01, "DISAGREES"),
+                                             (0.51, "agrees"), (0.49, "DISAGREES")])
+def test_index_criterion_edges(factor, verdict):
+    metrics = _crafted()
+    metrics["NNL"]["learning_itae_mean"] = factor * report.PAPER_LEARNING["NNL"][1]
+    assert _agreement(metrics, "mean learning ITAE J_f (NNL)") == verdict
+
+
+@pytest.mark.parametrize("k", range(3))
+@pytest.mark.parametrize("rel, verdict", [(-0.049, "agrees"), (-0.051, "DISAGREES"),
+                                          (0.049, "agrees"), (0.051, "DISAGREES")])
+def test_distance_criterion_edges(k, rel, verdict):
+    metrics = _crafted()
+    metrics["CNL-FC"]["min_distance_to_obstacle_centre"][k] *= 1.0 + rel
+    assert _agreement(metrics, f"min distance to O{k + 1}") == verdict
+
+
+@pytest.mark.parametrize("shift, verdict", [(9.9, "agrees"), (10.1, "DISAGREES")])
+def test_window_criterion_edges(shift, verdict):
+    metrics = _crafted()
+    metrics["CNL-FC"]["obstacle_windows"][1][1] += shift
+    assert _agreement(metrics, "avoidance windows") == verdict
+
+
+@pytest.mark.parametrize("settle, verdict", [(4.99, "agrees"), (5.01, "DISAGREES")])
+def test_convergence_criterion_edges(settle, verdict):
+    metrics = _crafted()
+    metrics["CNL-FC"]["settling_time"][0] = settle
+    assert _agreement(metrics, "CNL-FC e_11 convergence") == verdict
+
+
+@pytest.mark.parametrize("frac, verdict", [(0.24, "agrees"), (0.26, "DISAGREES"),
+                                           (-0.26, "DISAGREES")])
+def test_range_criterion_edges(frac, verdict):
+    metrics = _crafted()
+    lo, hi = report.PAPER_ERROR_RANGE["CNL"][1]
+    metrics["CNL"]["error_range"][0][1] = [lo, hi + frac * (hi - lo)]
+    assert _agreement(metrics, "e_11 range, y [m] (CNL)") == verdict
+
+
+def test_larger_cnl_fc_error_on_one_axis_disagrees():
+    metrics = _crafted()
+    metrics["CNL-FC"]["error_range"][0][2] = [-1.0, 1.0]
+    row = _row(report.comparison_rows(metrics, {}), "max |e_11| after transient")
+    assert row.agreement == "DISAGREES" and "not smaller on psi" in row.reason
+
+
+def test_real_run_rows_follow_the_criteria(metrics, paper_datasets):
+    """On the 20 s runs, each learning row and the convergence row say what the criterion,
+    computed here from the metrics, says."""
+    rows = report.comparison_rows(metrics, paper_datasets)
+    for method, (iae, itae) in report.PAPER_LEARNING.items():
+        for name, paper in (("IAE", iae), ("ITAE", itae)):
+            ratio = metrics[method][f"learning_{name.lower()}_mean"] / paper
+            want = "agrees" if 0.5 <= ratio <= 2.0 else "DISAGREES"
+            assert _row(rows, f"mean learning {name} J_f ({method})").agreement == want
+    settle = metrics["CNL-FC"]["settling_time"][0]
+    want = "agrees" if settle is not None and settle <= 5.0 else "DISAGREES"
+    assert _row(rows, "CNL-FC e_11 convergence").agreement == want
+    assert {r.agreement for r in rows} <= {"agrees", "DISAGREES", "n/a", "not run"}

@@ -163,7 +163,54 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path, capsys, reference):
 def test_checkpoint_interval_is_checked():
     with pytest.raises(flotilla.ScenarioError, match="checkpoint_interval = -1.0"):
         _short(every=-1.0)
+    with pytest.raises(flotilla.ScenarioError, match=r"checkpoint_interval = 0.001: 0 \(no "
+                                                     r"checkpoints\) or >= simulation.dt"):
+        _short(every=0.001)  # would round to 0 steps
     assert main(["run", "paper", "--checkpoint-every", "-3"]) == 2
+
+
+def test_damaged_files_give_one_line_not_a_traceback(tmp_path, capsys):
+    """A truncated checkpoint or part (a crash of the machine can leave one), a stray file in
+    parts/, the temporary files a killed write leaves: refused or skipped with a message."""
+    s = _short()
+    calls = []
+    flotilla.simulate(s, out=tmp_path / "a", chunk_steps=300,
+                      stop=lambda: calls.append(1) or len(calls) > 3)
+    good = (tmp_path / "a" / "checkpoint.npz").read_bytes()
+    (tmp_path / "a" / "checkpoint.npz").write_bytes(good[:100])
+    assert main(["run", "--resume", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "checkpoint.npz: <file> = '<unreadable>': a readable checkpoint" \
+        in err[0] and "delete it to run again from the start" in err[0]
+    (tmp_path / "a" / "checkpoint.npz").write_bytes(good)
+    (tmp_path / "a" / "parts" / "part-abc.npz").write_bytes(b"not a part")
+    (tmp_path / "a" / ".result.nc.x1y2.tmp").write_bytes(b"left by a kill")
+    (tmp_path / "a" / "parts" / ".part-0000000999.npz.tmp").write_bytes(b"left by a kill")
+    assert main(["run", "--resume", str(tmp_path / "a"), "--quiet"]) == 0
+    assert not list((tmp_path / "a").glob(".*.tmp"))
+    # a truncated last part of a killed run: load keeps what comes before it, and says so
+    calls.clear()
+    flotilla.simulate(s, out=tmp_path / "b", chunk_steps=300,
+                      stop=lambda: calls.append(1) or len(calls) > 3)
+    (tmp_path / "b" / "result.nc").unlink()
+    m = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    (tmp_path / "b" / "metrics.json").write_text(json.dumps(
+        {**m["resume"], "status": "running", "pid": 2**22 + 1, "host": "elsewhere"}))
+    last = sorted((tmp_path / "b" / "parts").glob("part-*.npz"))[-1]
+    last.write_bytes(last.read_bytes()[:50])
+    with pytest.warns(IncompleteRunWarning, match=f"{last.name}: unreadable"):
+        ds = flotilla.load(tmp_path / "b")
+    assert 0 < ds.sizes["time"] < 91
+
+
+def test_a_batch_resume_takes_no_scenario(tmp_path, capsys):
+    from flotilla.batch import simulate_batch
+
+    calls = []
+    simulate_batch(_short(), seeds=range(2), chunk_steps=300, out=tmp_path / "b",
+                   stop=lambda: calls.append(1) or len(calls) > 2)
+    assert main(["run", "paper", "--resume", str(tmp_path / "b")]) == 2
+    assert "not with --resume of a --seeds batch" in capsys.readouterr().err
 
 
 # -- killed processes -------------------------------------------------------------------------
@@ -190,7 +237,7 @@ def test_sigkill_at_ten_random_moments_loses_nothing_flushed(tmp_path, reference
             assert ds.attrs["status"] == "killed" and ds.time.size >= k.listed_samples
             assert any("did not finish" in w for w in said)
             ref = flotilla.load(reference)
-            np.testing.assert_array_equal(ds.pose.values, ref.pose.values[:ds.time.size])
+            np.testing.assert_array_equal(ds.position.values, ref.position.values[:ds.time.size])
         done = resume(out)
         assert done.returncode == 0, done.stderr.decode()[-2000:]
         assert differences(reference, out) == []
@@ -210,15 +257,18 @@ def test_sigterm_then_resume_is_bit_identical(tmp_path, reference):
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
 def test_a_killed_seeds_batch_resumes_bit_for_bit(tmp_path, batch_reference, signum):
     out = tmp_path / "batch"
-    k = kill_run(BATCH, out, 0.3, signum, axis=1)
-    if not k.finished:
-        assert k.rc in (-signal.SIGKILL, 143)
-        if signum == signal.SIGKILL and any((out / "parts").glob("part-*.npz")):
-            ds, said = load_quietly(out)
-            assert ds.attrs["status"] == "killed" and ds.sizes["time"] >= k.listed_samples
-            assert any("did not finish" in w for w in said)
-        done = resume(out, "--threads", "1")
-        assert done.returncode == 0, done.stderr.decode()[-2000:]
+    # after its first checkpoint (so that the resume starts from one, not from t = 0)
+    k = kill_run(BATCH, out, 0.02, signum, axis=1, wait_for="checkpoint.npz")
+    assert not k.finished
+    assert k.rc in (-signal.SIGKILL, 143)
+    if signum == signal.SIGKILL:
+        assert any((out / "parts").glob("part-*.npz"))  # flushed with the checkpoint
+        ds, said = load_quietly(out)
+        assert ds.attrs["status"] == "killed" and ds.sizes["time"] >= k.listed_samples
+        assert any("did not finish" in w for w in said)
+    assert (out / "checkpoint.npz").exists()
+    done = resume(out, "--threads", "1")
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
     assert differences(batch_reference, out) == []
 
 
@@ -294,4 +344,4 @@ def test_a_killed_batch_folder_loads(tmp_path):
     j = ds.sizes["time"]
     assert ds.attrs["status"] == "killed" and j == 61 and list(ds.seed.values) == [0, 1, 2]
     assert set(ds.status.values) == {"killed"}
-    np.testing.assert_array_equal(ds.pose.values, full.dataset.pose.values[:, :j])
+    np.testing.assert_array_equal(ds.position.values, full.dataset.position.values[:, :j])

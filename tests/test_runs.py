@@ -36,12 +36,14 @@ def test_bundled_scenario_short_run_completes(short_result):
     assert m["status"] == "completed" and m["failure"] is None
     assert m["n_agents"] == 10 and m["steps"] == 200
     ds = short_result.dataset
-    assert ds.sizes == {"time": 21, "agent": 10, "axis": 3, "xy": 2}
+    assert ds.sizes == {"time": 21, "agent": 10, "xy": 2, "uv": 2}
     # Funnel at the saved times is m(t) = 10 exp(-0.07 t) + 1; rtol 1e-14 allows the few ulps
     # by which the compiled and NumPy exp may differ.
     assert np.allclose(ds.funnel, 10 * np.exp(-0.07 * ds.time) + 1, rtol=1e-14)
     # Every error stays inside the funnel.
-    assert float(abs(ds.tracking_error).max()) < float(ds.funnel.min())
+    worst = max(float(abs(ds.tracking_error_position).max()),
+                float(abs(ds.tracking_error_heading).max()))
+    assert worst < float(ds.funnel.min())
 
 
 def test_no_obstacles_means_no_windows_and_null_distances():
@@ -56,7 +58,7 @@ def test_metrics_minimum_over_every_step_not_only_samples(short_paper):
     coarse = flotilla.simulate(short_paper.with_value("simulation.save_interval", 1.0))
     fine = flotilla.simulate(short_paper.with_value("simulation.save_interval", 0.01))
     assert coarse.metrics["min_inter_agent_distance"] == fine.metrics["min_inter_agent_distance"]
-    pos = fine.dataset.pose.sel(axis=["x", "y"]).values
+    pos = fine.dataset.position.values
     d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
     d[:, np.arange(10), np.arange(10)] = np.inf
     # Same positions, distance computed by NumPy's norm vs the loop's sqrt: a few ulps.
@@ -118,10 +120,11 @@ def test_left_funnel_is_recorded():
 def test_save_and_load_round_trip(short_result, tmp_path):
     short_result.save(tmp_path)
     ds = flotilla.load(tmp_path / "result.nc")
-    for name in ("pose", "velocity", "desired_pose", "tracking_error", "funnel", "control",
-                 "vsp_position", "vsp_velocity", "f", "f_estimate", "prediction_error",
-                 "weight_norm"):
-        assert name in ds and ds[name].attrs["units"] and ds[name].attrs["description"]
+    from flotilla.dataset import VARIABLES
+
+    assert set(VARIABLES) <= set(ds.data_vars)
+    for name in VARIABLES:
+        assert ds[name].attrs["units"] and ds[name].attrs["description"], name
         np.testing.assert_array_equal(ds[name].values, short_result.dataset[name].values)
     assert ds.attrs["flotilla_version"] == flotilla.__version__
     assert "[formation]" in ds.attrs["scenario"]

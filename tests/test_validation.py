@@ -340,7 +340,7 @@ def test_missing_file(tmp_path):
     path = tmp_path / "nope.toml"
     with pytest.raises(ScenarioError) as excinfo:
         flotilla.load_scenario(path)
-    allowed = "an existing TOML file or a bundled scenario (paper)"
+    allowed = "an existing TOML file or a bundled scenario (fleet100, paper, survey4)"
     check(excinfo.value, f"{path}: <file> = {str(path)!r}: {allowed}", str(path), "<file>",
           str(path), allowed)
 
@@ -348,7 +348,7 @@ def test_missing_file(tmp_path):
 def test_missing_bundled_name_suggests():
     with pytest.raises(ScenarioError) as excinfo:
         flotilla.load_scenario("papr")
-    allowed = "an existing TOML file or a bundled scenario (paper) (did you mean 'paper'?)"
+    allowed = "an existing TOML file or a bundled scenario (fleet100, paper, survey4) (did you mean 'paper'?)"
     check(excinfo.value, f"papr: <file> = 'papr': {allowed}", "papr", "<file>", "papr", allowed)
 
 

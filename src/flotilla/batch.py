@@ -296,8 +296,10 @@ class BatchResult:
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        from .dataset import encoding
+
         _atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
-            path, engine="netcdf4", format="NETCDF4"))
+            path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         content = self.to_json()
         unfinished = any(m["status"] == "interrupted" for m in self.metrics)
         if folder is not None and unfinished:
@@ -743,27 +745,21 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
     ``scenario`` dimension on a common ``time`` grid (NaN after a scenario's failure), plus
     per-scenario ``seed``, ``status``, ``method``, failure fields, ``initial_pose`` and
     ``scenario_data`` (the scenario as given, JSON)."""
-    from .dataset import INTEGRAL_COLUMNS, VARIABLES
+    from .dataset import VARIABLES, coordinates, record_values, variable_attrs
 
     B, n = len(scs), scs[0].n_agents
     n_grid = rec.time.shape[1]
-    coords = {"scenario": ("scenario", np.arange(B), {"long_name": "scenario index"}),
-              "seed": ("scenario", np.asarray(seeds, np.int64),
-                       {"long_name": "seed of the initial poses (-1: poses given)"}),
-              # (j save_every) dt, computed as the loop computes sample times
-              "time": ("time", (np.arange(n_grid) * save_every) * dt,
-                       {"units": "s", "long_name": "time"}),
-              "agent": ("agent", np.arange(1, n + 1), {"long_name": "agent number (1-based)"}),
-              "axis": ("axis", ["x", "y", "psi"]), "xy": ("xy", ["x", "y"])}
+    # (j save_every) dt, computed as the loop computes sample times
+    coords = coordinates((np.arange(n_grid) * save_every) * dt, n)
+    coords.update({"scenario": ("scenario", np.arange(B, dtype=np.int32),
+                                {"long_name": "scenario index"}),
+                   "seed": ("scenario", np.asarray(seeds, np.int64),
+                            {"long_name": "seed of the initial poses (-1: poses given)"})})
     data = {}
     if n_grid:
-        for name, (dims, units, desc) in VARIABLES.items():
-            if name in INTEGRAL_COLUMNS:
-                values = rec.integrals[..., INTEGRAL_COLUMNS.index(name)]
-            else:
-                values = getattr(rec, name)
-            data[name] = (("scenario", "time") + dims, values,
-                          {"units": units, "description": desc})
+        for name, spec in VARIABLES.items():
+            data[name] = (("scenario", "time") + spec[0], record_values(rec, name),
+                          variable_attrs(name))
     fail = [m["failure"] or {} for m in metrics]
     data.update({
         "status": ("scenario", np.array([m["status"] for m in metrics], dtype=object),
@@ -778,8 +774,11 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
                   {"description": "integration steps done"}),
         "saved_samples": ("scenario", np.asarray(n_saved, np.int64),
                           {"description": "samples of the time grid holding data"}),
-        "initial_pose": (("scenario", "agent", "axis"), np.stack([i["pose"] for i in inis]),
-                         {"units": "m, m, rad", "description": "initial AUV pose [x, y, psi]"}),
+        "initial_position": (("scenario", "agent", "xy"),
+                             np.stack([i["pose"] for i in inis])[..., :2],
+                             {"units": "m", "long_name": "initial AUV position"}),
+        "initial_heading": (("scenario", "agent"), np.stack([i["pose"] for i in inis])[..., 2],
+                            {"units": "rad", "long_name": "initial AUV heading"}),
         "scenario_data": ("scenario", np.array([json.dumps(s.given) for s in scs], dtype=object),
                           {"description": "the scenario as given (JSON; defaults not filled)"}),
     })
@@ -791,9 +790,12 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
         "flotilla_version": version,
         **scenario_attrs(s0),
         "note": "attributes describe scenario 0; scenario_data holds each scenario",
-        "Conventions": "CF-1.8",
+        "Conventions": "CF-1.10",
+        "history": f"written by flotilla {version}",
         "result_format": RESULT_FORMAT,
     }
+    for spec in data.values():
+        spec[2].setdefault("long_name", spec[2].get("description", ""))
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 

@@ -71,19 +71,21 @@ def result_bytes(scenario, runs: int = 1) -> int:
                    + RESULT_OVERHEAD_BYTES)
 
 
-def _check_room(out: Path, scenario, runs: int, quiet: bool) -> None:
+def _check_room(out: Path, scenario, runs: int, quiet: bool, streamed: bool = True) -> None:
     """Refuse a run whose results would not fit on the disk of ``out`` (with the numbers), and
-    announce a large one."""
+    announce a large one. A streamed run needs twice its result for a moment at the end
+    (the part files and result.nc)."""
     import shutil
 
-    need = result_bytes(scenario, runs)
+    need = result_bytes(scenario, runs) * (2 if streamed else 1)
     where = out
     while not where.exists() and where != where.parent:
         where = where.parent
     free = shutil.disk_usage(where).free
     mib = lambda b: f"{b / 2**20:,.0f} MiB"  # noqa: E731
     if need > free:
-        raise OutputExists(f"--out {out}: the results need about {mib(need)} and the disk has "
+        raise OutputExists(f"--out {out}: the results need about {mib(need)} (the part files "
+                           f"and result.nc at the end) and the disk has "
                            f"{mib(free)} free; choose another folder, a larger "
                            "--save-interval or a shorter --duration")
     if need > LARGE_RESULT_BYTES and not quiet:
@@ -242,6 +244,9 @@ def _resume(args) -> int:
     out = Path(args.resume)
     head = read_header(out)
     if head.get("format") == "flotilla-batch" or "seeds" in head.get("resume", head):
+        if args.scenario is not None:
+            raise ArgumentError("SCENARIO", args.scenario, "not with --resume of a --seeds "
+                                "batch: it goes on with the scenarios it was started with")
         return _run_seeds(args, None, None, resume=out)
     from . import __version__
     from .stream import RunFolder
@@ -249,6 +254,7 @@ def _resume(args) -> int:
     started = RunFolder.reopen(out, __version__).scenario()  # refuses what cannot resume
     if args.scenario is not None:  # compared with the run's own in resume()
         started = _load(args.scenario)
+    _check_room(out, started, 1, args.quiet)
     with StopRequest() as stop:
         result = _run_one(started, None, out, args.quiet, stop, resume=True)
     return _report_run(args, result, stop, out, result.metrics["method"])

@@ -22,6 +22,16 @@ class Result:
         self.metrics = metrics
         self.failure = failure
 
+    def close(self) -> None:
+        """Close the file a lazily read dataset keeps open (a no-op for one in memory)."""
+        self.dataset.close()
+
+    def __enter__(self) -> "Result":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     @property
     def status(self) -> str:
         return self.metrics["status"]
@@ -38,7 +48,7 @@ class Result:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
-            path, engine="netcdf4", format="NETCDF4"))
+            path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         text = json.dumps(self.metrics, indent=2, allow_nan=False)
         atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
         return out
@@ -50,51 +60,121 @@ class Result:
 
 
 #: The layout version of result.nc and metrics.json (attribute / key ``result_format``):
-#: 1 = flotilla 0.1 (no attribute), 2 = flotilla 0.2 (compile_time_s,
-#: rbf_grid_exit_time_after_transient; run folders with parts and checkpoints). Readers of
-#: this version read every format up to it; CHANGELOG.md lists what changed.
-RESULT_FORMAT = 2
+#: 1 = flotilla 0.1 (no attribute); 2 = flotilla 0.2 before the CF layout (compile_time_s,
+#: run folders); 3 = the CF layout below: every variable has one unit, so the mixed
+#: [x, y, psi] and [u, v, r] variables of formats 1-2 are split into a two-component part
+#: (dimension ``xy`` in the earth frame, ``uv`` in the body frame) and a heading or yaw part.
+#: :func:`upgrade` turns a dataset of format 1 or 2 into this layout (``flotilla.load`` does),
+#: :func:`stacked` gives the old three-component arrays back. CHANGELOG.md lists the changes.
+RESULT_FORMAT = 3
 
+#: The variables of formats 1-2 that mixed units -> (two-component part, third part).
+COMBINED = {
+    "pose": ("position", "heading"),
+    "velocity": ("linear_velocity", "yaw_rate"),
+    "desired_pose": ("desired_position", "desired_heading"),
+    "tracking_error": ("tracking_error_position", "tracking_error_heading"),
+    "control": ("control_force", "control_moment"),
+    "virtual_control": ("virtual_control_linear", "virtual_control_yaw_rate"),
+    "f": ("f_linear", "f_yaw"),
+    "f_estimate": ("f_estimate_linear", "f_estimate_yaw"),
+    "prediction_error": ("prediction_error_linear", "prediction_error_yaw_rate"),
+}
 
-#: Variables of result.nc: name -> (dims after time, units, description).
+#: Variables of result.nc: name -> (dims after time, UDUNITS unit, long_name, description).
+#: The record field each comes from is its COMBINED name (components 0-1 or 2), the
+#: integral column, or the name itself.
 VARIABLES = {
-    "pose": (("agent", "axis"), "m, m, rad", "AUV pose eta = [x, y, psi] (earth frame)"),
-    "velocity": (("agent", "axis"), "m/s, m/s, rad/s",
-                 "AUV body velocity nu = [u, v, r] (axis index = degree of freedom)"),
-    "desired_pose": (("agent", "axis"), "m, m, rad", "desired pose eta_d = [q_x, q_y, psi_d]"),
-    "tracking_error": (("agent", "axis"), "m, m, rad",
-                       "tracking error e1 = eta - eta_d, heading wrapped into (-pi, pi] (eq. 18)"),
-    "funnel": ((), "m (and rad for psi)", "prescribed-performance bound m(t), all axes (eq. 48)"),
-    "control": (("agent", "axis"), "N, N, N m", "control input mu (eq. 50)"),
-    "virtual_control": (("agent", "axis"), "m/s, m/s, rad/s", "virtual control nu_c (eq. 49)"),
-    "vsp_position": (("agent", "xy"), "m", "virtual structure point position q"),
-    "vsp_velocity": (("agent", "xy"), "m/s", "virtual structure point velocity p"),
-    "f": (("agent", "axis"), "m/s^2, m/s^2, rad/s^2", "true dynamics f(nu) (eq. 41)"),
-    "f_estimate": (("agent", "axis"), "m/s^2, m/s^2, rad/s^2", "network estimate W^T phi(nu)"),
-    "prediction_error": (("agent", "axis"), "m/s, m/s, rad/s",
-                         "prediction error chi = nu - nu_hat (eq. 52)"),
-    "weight_norm": (("agent",), "m/s^2", "Frobenius norm of the weights ||W|| (eq. 54)"),
-    "tracking_iae": (("agent",), "m s (mixed)", "running int_0^t ||e1|| dt"),
-    "tracking_itae": (("agent",), "m s^2 (mixed)", "running int_0^t t ||e1|| dt"),
-    "learning_iae": (("agent",), "m/s (mixed)", "running int_0^t ||f - W^T phi|| dt"),
-    "learning_itae": (("agent",), "m (mixed)", "running int_0^t t ||f - W^T phi|| dt"),
+    "position": (("agent", "xy"), "m", "AUV position", "[x, y] of eta (earth frame)"),
+    "heading": (("agent",), "rad", "AUV heading", "psi of eta"),
+    "linear_velocity": (("agent", "uv"), "m s-1", "AUV body velocity",
+                        "[u, v] of nu (surge, sway; body frame)"),
+    "yaw_rate": (("agent",), "rad s-1", "AUV yaw rate", "r of nu"),
+    "desired_position": (("agent", "xy"), "m", "desired position",
+                         "[q_x, q_y] of eta_d (the VSP position)"),
+    "desired_heading": (("agent",), "rad", "desired heading", "psi_d of eta_d"),
+    "tracking_error_position": (("agent", "xy"), "m", "position tracking error",
+                                "[x, y] of e1 = eta - eta_d (eq. 18)"),
+    "tracking_error_heading": (("agent",), "rad", "heading tracking error",
+                               "psi of e1, wrapped into (-pi, pi] (eq. 18)"),
+    "funnel": ((), "m", "prescribed-performance bound",
+               "m(t) of eq. 48; the same number bounds the heading error, in rad"),
+    "control_force": (("agent", "uv"), "N", "control force", "[X, Y] of mu (eq. 50)"),
+    "control_moment": (("agent",), "N m", "control yaw moment", "N of mu (eq. 50)"),
+    "virtual_control_linear": (("agent", "uv"), "m s-1", "virtual control velocity",
+                               "[u, v] of nu_c (eq. 49)"),
+    "virtual_control_yaw_rate": (("agent",), "rad s-1", "virtual control yaw rate",
+                                 "r of nu_c (eq. 49)"),
+    "vsp_position": (("agent", "xy"), "m", "VSP position", "virtual structure point q"),
+    "vsp_velocity": (("agent", "xy"), "m s-1", "VSP velocity", "virtual structure point p"),
+    "f_linear": (("agent", "uv"), "m s-2", "true dynamics, surge and sway",
+                 "[u, v] components of f(nu) (eq. 41)"),
+    "f_yaw": (("agent",), "rad s-2", "true dynamics, yaw", "r component of f(nu) (eq. 41)"),
+    "f_estimate_linear": (("agent", "uv"), "m s-2", "network estimate, surge and sway",
+                          "[u, v] components of W^T phi(nu)"),
+    "f_estimate_yaw": (("agent",), "rad s-2", "network estimate, yaw",
+                       "r component of W^T phi(nu)"),
+    "prediction_error_linear": (("agent", "uv"), "m s-1", "prediction error, surge and sway",
+                                "[u, v] of chi = nu - nu_hat (eq. 52)"),
+    "prediction_error_yaw_rate": (("agent",), "rad s-1", "prediction error, yaw",
+                                  "r of chi = nu - nu_hat (eq. 52)"),
+    "weight_norm": (("agent",), "m s-2", "norm of the RBF weights",
+                    "Frobenius norm ||W|| (eq. 54); the yaw row is in rad s-2, counted as m s-2"),
+    "tracking_iae": (("agent",), "m s", "tracking IAE",
+                     "running int_0^t ||e1|| dt; the norm adds the heading error in rad to the "
+                     "position error in m, as the paper's index does"),
+    "tracking_itae": (("agent",), "m s2", "tracking ITAE", "running int_0^t t ||e1|| dt "
+                      "(the same mixed norm)"),
+    "learning_iae": (("agent",), "m s-1", "learning IAE", "running int_0^t ||f - W^T phi|| dt; "
+                     "the norm adds the yaw part in rad s-2 to the linear part in m s-2"),
+    "learning_itae": (("agent",), "m", "learning ITAE", "running int_0^t t ||f - W^T phi|| dt "
+                      "(the same mixed norm)"),
 }
 INTEGRAL_COLUMNS = ("tracking_iae", "tracking_itae", "learning_iae", "learning_itae")
+_PARTS = {part: (whole, k) for whole, parts in COMBINED.items() for k, part in enumerate(parts)}
+
+
+#: The units of the time coordinate: seconds since the start of the run, written with the
+#: epoch CF requires (a placeholder: xarray's ``open_dataset`` turns them into dates unless
+#: ``decode_times=False``, which ``flotilla.load`` passes).
+TIME_UNITS = "seconds since 1970-01-01 00:00:00"
+
+
+def record_values(rec, name: str) -> np.ndarray:
+    """The values of result.nc variable ``name`` from a Record (time first; a batch record's
+    leading scenario axis is kept)."""
+    if name in INTEGRAL_COLUMNS:
+        return rec.integrals[..., INTEGRAL_COLUMNS.index(name)]
+    if name in _PARTS:
+        whole, k = _PARTS[name]
+        values = getattr(rec, whole)
+        return values[..., :2] if k == 0 else values[..., 2]
+    return getattr(rec, name)
+
+
+def coordinates(time: np.ndarray, n: int) -> dict:
+    """The coordinates of a result: time (CF), agent, xy (earth frame), uv (body frame)."""
+    return {"time": ("time", time, {"units": TIME_UNITS, "calendar": "standard",
+                                    "standard_name": "time", "axis": "T",
+                                    "long_name": "time since the start of the run",
+                                    "comment": "seconds since the start of the run; CF needs "
+                                    "an epoch, and the run has no date: the epoch is a "
+                                    "placeholder (flotilla.load reads seconds)"}),
+            "agent": ("agent", np.arange(1, n + 1, dtype=np.int32),
+                      {"long_name": "agent number (1-based)"}),
+            "xy": ("xy", ["x", "y"], {"long_name": "earth-frame axis"}),
+            "uv": ("uv", ["u", "v"], {"long_name": "body-frame axis (surge, sway)"})}
+
+
+def variable_attrs(name: str) -> dict:
+    _, units, long_name, desc = VARIABLES[name]
+    return {"units": units, "long_name": long_name, "description": desc}
 
 
 def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Dataset:
-    """Labelled xarray Dataset of the saved samples."""
-    n = scenario.n_agents
-    coords = {"time": ("time", rec.time, {"units": "s", "long_name": "time"}),
-              "agent": ("agent", np.arange(1, n + 1), {"long_name": "agent number (1-based)"}),
-              "axis": ("axis", ["x", "y", "psi"]), "xy": ("xy", ["x", "y"])}
-    data = {}
-    for name, (dims, units, desc) in VARIABLES.items():
-        if name in INTEGRAL_COLUMNS:
-            values = rec.integrals[:, :, INTEGRAL_COLUMNS.index(name)]
-        else:
-            values = getattr(rec, name)
-        data[name] = (("time",) + dims, values, {"units": units, "description": desc})
+    """Labelled xarray Dataset of the saved samples (the CF layout of RESULT_FORMAT)."""
+    data = {name: (("time",) + spec[0], record_values(rec, name), variable_attrs(name))
+            for name, spec in VARIABLES.items()}
     failure = metrics["failure"]
     attrs = {
         "title": "flotilla formation-control run",
@@ -104,10 +184,50 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
         "failure": json.dumps(failure) if failure else "",
         **scenario_attrs(scenario),
         "faults": json.dumps(metrics.get("faults", [])),
-        "Conventions": "CF-1.8",
+        "Conventions": "CF-1.10",
+        "history": f"written by flotilla {version}",
         "result_format": RESULT_FORMAT,
     }
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return xr.Dataset(data, coords=coordinates(rec.time, scenario.n_agents), attrs=attrs)
+
+
+def encoding(ds: xr.Dataset) -> dict:
+    """NetCDF encoding of a result: no fill value on the coordinates (CF 2.5.1)."""
+    return {name: {"_FillValue": None} for name in ds.coords if ds[name].dtype.kind == "f"}
+
+
+def stacked(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """One of the three-component variables of formats 1-2 (``pose``, ``velocity``,
+    ``tracking_error``, ... : the keys of COMBINED) from its two parts, with an ``axis``
+    dimension ["x", "y", "psi"] last, as those formats stored it."""
+    two, one = (ds[part] for part in COMBINED[name])
+    two = two.rename({two.dims[-1]: "axis"}).assign_coords(axis=["x", "y"])
+    one = one.expand_dims({"axis": ["psi"]}, axis=one.ndim)
+    return xr.concat([two, one], dim="axis").drop_vars(["xy", "uv"], errors="ignore")
+
+
+def upgrade(ds: xr.Dataset) -> xr.Dataset:
+    """A dataset of result format 1 or 2 in the layout of RESULT_FORMAT (format 3: the split
+    variables; the old ones dropped); a dataset already in it is returned as is."""
+    if int(ds.attrs.get("result_format", 1)) >= 3 or "pose" not in ds.data_vars:
+        return ds
+    out = ds.copy()
+    for whole, (two, one) in COMBINED.items():
+        if whole not in out.data_vars:
+            continue
+        old = out[whole]
+        dim = VARIABLES[two][0][-1]
+        part = old.isel(axis=[0, 1]).rename({"axis": dim}).drop_vars("axis", errors="ignore")
+        out[two] = part.assign_coords({dim: ["x", "y"] if dim == "xy" else ["u", "v"]})
+        out[one] = old.isel(axis=2).drop_vars("axis", errors="ignore")
+        out = out.drop_vars(whole)
+    out = out.drop_vars("axis", errors="ignore")
+    for name in VARIABLES:
+        if name in out.data_vars:
+            out[name].attrs = variable_attrs(name)
+    out.attrs["result_format_read"] = int(ds.attrs.get("result_format", 1))
+    out.attrs["result_format"] = RESULT_FORMAT
+    return out
 
 
 def scenario_attrs(scenario: Scenario) -> dict:
@@ -123,7 +243,9 @@ def scenario_attrs(scenario: Scenario) -> dict:
     }
 
 
-__all__ = ["Result", "RESULT_FORMAT", "check_format", "VARIABLES", "INTEGRAL_COLUMNS", "to_dataset", "scenario_attrs"]
+__all__ = ["Result", "RESULT_FORMAT", "COMBINED", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
+           "coordinates", "encoding", "record_values", "stacked", "to_dataset", "upgrade",
+           "scenario_attrs"]
 
 
 def check_format(attrs: dict, source) -> int:

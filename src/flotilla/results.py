@@ -12,11 +12,15 @@ from typing import Callable
 import xarray as xr
 
 from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_format,
-                      scenario_attrs,
-                      to_dataset)
+                      scenario_attrs, to_dataset, upgrade)
 from .engine.loop import initial_state, integrate
 from .faults import describe
 from .scenario import Scenario, load_scenario
+
+
+#: A streamed run's result up to this size is read into memory at the end (and the file
+#: closed); a larger one stays open, read lazily (``Result.close()`` closes it).
+EAGER_BYTES = 256 * 2**20
 
 
 def simulate(scenario: Scenario | str | Path, method: str | None = None,
@@ -37,7 +41,8 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
     goes and checkpoints written every ``simulation.checkpoint_interval`` seconds
     (:mod:`flotilla.stream`), so memory does not grow with the duration and a killed run
     loses at most the last flush; at the end ``result.nc`` and ``metrics.json`` are written
-    there and the result's dataset is read from the file lazily. :func:`resume` continues an
+    there, and the result's dataset is read from that file (lazily, with the file kept open
+    until ``Result.close()``, when it is larger than EAGER_BYTES = 256 MiB). :func:`resume` continues an
     unfinished folder.
     """
     from . import __version__
@@ -155,8 +160,31 @@ def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, s
                      resume=snap)
     metrics = _metrics(raw, scenario, p, faults, folder.header["flotilla_version"], compile_s)
     folder.finish(metrics, scenario)
-    ds = xr.open_dataset(folder.out / "result.nc", engine="netcdf4")
+    path = folder.out / "result.nc"
+    ds = xr.open_dataset(path, engine="netcdf4", decode_times=False)
+    if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
+        with ds:
+            ds = ds.load()
     return Result(ds, metrics, raw.failure)
+
+
+def _warn_if_unfinished(folder: Path) -> None:
+    """A result.nc beside a metrics.json that still says running: the run was killed while it
+    wrote its final files (result.nc is whole; its metrics are not written)."""
+    import json
+    import warnings
+
+    from .errors import IncompleteRunWarning
+
+    try:
+        status = json.loads((folder / "metrics.json").read_text()).get("status")
+    except (OSError, ValueError):
+        return
+    if status == "running":
+        warnings.warn(IncompleteRunWarning(
+            f"{folder}: metrics.json still says running: the run was stopped while writing its "
+            f"final files; result.nc is whole, flotilla run --resume {folder} writes the "
+            "metrics"), stacklevel=3)
 
 
 def load(path: str | Path) -> xr.Dataset:
@@ -176,10 +204,11 @@ def load(path: str | Path) -> xr.Dataset:
 
                 return load_unfinished_batch(path)
             return load_unfinished(path)
+        _warn_if_unfinished(path)
         path = path / "result.nc"
-    with xr.open_dataset(path, engine="netcdf4") as ds:
+    with xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         check_format(ds.attrs, path)
-        return ds.load()
+        return upgrade(ds.load())
 
 
 __all__ = ["Result", "simulate", "resume", "load", "to_dataset", "scenario_attrs", "VARIABLES",

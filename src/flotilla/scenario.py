@@ -502,6 +502,9 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
                 f"at most {MAX_STEPS:g} steps of dt = {sim['dt']:g} s")
     if sim["save_interval"] < sim["dt"]:
         ck.fail("simulation.save_interval", sim["save_interval"], f">= simulation.dt = {sim['dt']:g}")
+    if 0 < sim["checkpoint_interval"] < sim["dt"]:
+        ck.fail("simulation.checkpoint_interval", sim["checkpoint_interval"],
+                f"0 (no checkpoints) or >= simulation.dt = {sim['dt']:g}")
     for name in ("u_range", "v_range", "r_range"):
         lo, hi = v["rbf"][name]
         if not lo < hi:

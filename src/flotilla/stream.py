@@ -40,12 +40,14 @@ import os
 import shutil
 import socket
 import time as _time
+import re
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .dataset import INTEGRAL_COLUMNS, VARIABLES, to_dataset
+from .dataset import VARIABLES, encoding, record_values, to_dataset
 from .engine.layout import Monitor, Record
 from .engine.loop import Snapshot
 from .errors import CheckpointError, IncompleteRunWarning, ResultError
@@ -177,8 +179,8 @@ class RunFolder:
             raise CheckpointError(out / METRICS, "flotilla_version", have,
                                   f"{version!r} (this flotilla): a run resumes only with the "
                                   "version that started it; run it again from the start")
-        if status == "running" and header.get("host") == socket.gethostname() \
-                and header.get("pid") != os.getpid() and _process_alive(int(header["pid"])):
+        if status == "running" and unfinished_status(header) == "running" \
+                and header.get("pid") != os.getpid():
             raise CheckpointError(out / METRICS, "pid", header["pid"],
                                   "a process that is no longer running (this run is still "
                                   "being written by it)")
@@ -197,13 +199,19 @@ class RunFolder:
         """Drop the parts after ``snapshot`` (all of them without one) and mark the folder
         running again (the new process's id)."""
         keep = snapshot.saved_samples if snapshot is not None else 0
+        remove_temporaries(self.out)
         count = 0
         for part in part_files(self.out):
-            first = int(part.stem.split("-")[1])
-            if first >= keep:
+            if first_sample(part) >= keep:
                 part.unlink()
-            else:
-                count += int(np.load(part)["time"].shape[self.axis])
+                continue
+            try:
+                with np.load(part, allow_pickle=False) as z:
+                    count += int(z["time"].shape[self.axis])
+            except UNREADABLE as exc:
+                raise CheckpointError(part, "<file>", "<unreadable>",
+                                      f"a readable part file ({type(exc).__name__}: {exc}); "
+                                      "run again from the start") from None
         if count != keep:
             raise CheckpointError(self.out / CHECKPOINT, "saved_samples", keep,
                                   f"{count} (the samples in the part files before it); the "
@@ -283,9 +291,10 @@ class RunFolder:
             with np.load(path, allow_pickle=False) as z:
                 head = json.loads(str(z["header"]))
                 arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError, KeyError) as exc:
-            raise CheckpointError(path, "<file>", "<unreadable>", f"a checkpoint ({exc})") \
-                from None
+        except UNREADABLE as exc:
+            raise CheckpointError(path, "<file>", "<unreadable>",
+                                  f"a readable checkpoint ({type(exc).__name__}: {exc}); "
+                                  "delete it to run again from the start") from None
         for key, want in (("format", CHECKPOINT_FORMAT),
                           ("flotilla_version", self.header["flotilla_version"]),
                           ("fingerprint", self.header["fingerprint"])):
@@ -313,8 +322,12 @@ class RunFolder:
         """Write ``result.nc`` from the parts and the final ``metrics.json``; delete the
         parts and the checkpoint unless the run was interrupted (then they allow resuming)."""
         self.flush()
-        atomic_write(self.out / RESULT, lambda path: consolidate(self.out, path, scenario,
-                                                                  metrics))
+        try:
+            atomic_write(self.out / RESULT, lambda path: consolidate(self.out, path, scenario,
+                                                                      metrics))
+        except RuntimeError as exc:  # netCDF4 reports a full disk as "NetCDF: HDF error"
+            raise OSError(f"{self.out / RESULT}: {exc} (is the disk full? the part files are "
+                          f"kept: flotilla run --resume {self.out} writes it again)") from exc
         if metrics["status"] == "interrupted":  # what --resume needs, kept with the metrics
             metrics = {**metrics, "resume": {k: v for k, v in self.header.items()
                                              if k != "status"}}
@@ -323,6 +336,12 @@ class RunFolder:
         if metrics["status"] != "interrupted":
             shutil.rmtree(self.parts, ignore_errors=True)
             (self.out / CHECKPOINT).unlink(missing_ok=True)
+        remove_temporaries(self.out)
+
+
+#: What reading a damaged .npz can raise (a truncated zip, an empty file, a missing array).
+UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
+_PART_NAME = re.compile(r"part-(\d{10})\.npz")
 
 
 def sample_axis(header: dict) -> int:
@@ -340,7 +359,23 @@ def _scalar(a: np.ndarray):
 
 
 def part_files(out: Path) -> list[Path]:
-    return sorted((Path(out) / PARTS).glob("part-*.npz"))
+    """The part files of a folder in order (names not of the form part-NNNNNNNNNN.npz are
+    not parts and are left alone)."""
+    return sorted(p for p in (Path(out) / PARTS).glob("part-*.npz")
+                  if _PART_NAME.fullmatch(p.name))
+
+
+def first_sample(part: Path) -> int:
+    return int(_PART_NAME.fullmatch(part.name).group(1))
+
+
+def remove_temporaries(out: Path) -> None:
+    """Delete the hidden temporary files a killed write leaves (``.NAME.*.tmp``) in the
+    folder and in its parts/."""
+    for folder in (Path(out), Path(out) / PARTS):
+        if folder.is_dir():
+            for tmp in folder.glob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
 
 
 def _read_part(path: Path) -> Record:
@@ -353,14 +388,14 @@ def read_parts(out: Path, axis: int = 0) -> tuple[Record | None, list[str]]:
     or does not follow on from the one before. ``axis``: the samples' axis (1 for a batch)."""
     records, problems, count = [], [], 0
     for part in part_files(out):
-        first = int(part.stem.split("-")[1])
+        first = first_sample(part)
         if first != count:
             problems.append(f"{part.name}: starts at sample {first}, expected {count}")
             break
         try:
             rec = _read_part(part)
-        except (OSError, ValueError, KeyError) as exc:
-            problems.append(f"{part.name}: unreadable ({exc})")
+        except UNREADABLE as exc:
+            problems.append(f"{part.name}: unreadable ({type(exc).__name__}: {exc})")
             break
         records.append(rec)
         count += rec.time.shape[axis]
@@ -387,10 +422,11 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
     most = max(1, min(CHUNK_SAMPLES, CHUNK_BYTES // per_sample))
     pieces = max(1, -(-total // most))
     chunk = max(1, -(-total // pieces))  # equal chunks: the last one is not mostly empty
-    encoding = {name: {"chunksizes": (chunk,) + ds[name].shape[1:]} for name in ds.data_vars}
-    encoding["time"] = {"chunksizes": (chunk,)}
+    enc = encoding(ds)
+    enc.update({name: {"chunksizes": (chunk,) + ds[name].shape[1:]} for name in ds.data_vars})
+    enc["time"] = {"chunksizes": (chunk,), "_FillValue": None}
     ds.to_netcdf(path, engine="netcdf4", format="NETCDF4", unlimited_dims=["time"],
-                 encoding=encoding)
+                 encoding=enc)
     j = first.time.size
     with netCDF4.Dataset(path, "a") as nc:
         # HDF5 keeps written chunks in a cache of 64 MiB per variable by default, so a long
@@ -404,9 +440,7 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
             m = rec.time.size
             nc["time"][j:j + m] = rec.time
             for name in VARIABLES:
-                values = (rec.integrals[:, :, INTEGRAL_COLUMNS.index(name)]
-                          if name in INTEGRAL_COLUMNS else getattr(rec, name))
-                nc[name][j:j + m] = values
+                nc[name][j:j + m] = record_values(rec, name)
             j += m
 
 
@@ -422,7 +456,9 @@ def read_header(out: Path) -> dict:
 
 def unfinished_status(header: dict) -> str:
     """``"running"`` while the process that writes the folder is alive, else ``"killed"``."""
-    if header.get("host") == socket.gethostname() and _process_alive(int(header.get("pid", -1))):
+    pid = header.get("pid")
+    if (isinstance(pid, int) and pid > 0 and header.get("host") == socket.gethostname()
+            and _process_alive(pid)):
         return "running"
     return "killed"
 
@@ -432,6 +468,7 @@ def unfinished_parts(out: Path) -> tuple[dict, Record, str]:
     (:class:`~flotilla.errors.IncompleteRunWarning`) with what was found."""
     out = Path(out)
     header = read_header(out)
+    header = header.get("resume", header)  # killed while resuming an interrupted run
     axis = sample_axis(header)
     rec, problems = read_parts(out, axis)
     if rec is None:

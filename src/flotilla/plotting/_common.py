@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -36,6 +37,10 @@ STYLE = {
 }
 #: At most this many points per plotted series (long runs are decimated by a stride).
 MAX_POINTS = 2500
+#: Figs. 2-4 draw one line (and legend entry) per AUV up to this many AUVs; a larger fleet is
+#: drawn as the range over its AUVs (figs. 3, 4) or as thin unlabelled paths (fig. 2), with
+#: the chosen agent on top.
+MAX_AGENT_LINES = 10
 
 
 def mpl():
@@ -75,7 +80,7 @@ def as_runs(results) -> dict:
     runs = {}
     for item in items:
         ds = getattr(item, "dataset", item)
-        if not hasattr(ds, "data_vars") or "pose" not in ds.data_vars:
+        if not hasattr(ds, "data_vars") or not {"pose", "position"} & set(ds.data_vars):
             raise ResultError(type(item).__name__, "not a flotilla result: expected an xarray "
                               "Dataset from flotilla.load or a Result")
         method = str(ds.attrs.get("method", f"run {len(runs) + 1}"))
@@ -86,6 +91,51 @@ def as_runs(results) -> dict:
         raise ResultError("results", "no results given")
     order = {m: k for k, m in enumerate(METHODS)}
     return dict(sorted(runs.items(), key=lambda kv: order.get(kv[0], len(order))))
+
+
+def run_metrics(results, runs: dict, metrics=None) -> dict:
+    """{method: metrics dict or None} for ``runs`` (from :func:`as_runs`): the every-step
+    monitors of each run, as in its ``metrics.json``.
+
+    Looked for in ``metrics`` (a mapping method -> dict, or one run's dict), then in the
+    :class:`~flotilla.results.Result` objects among ``results``, then in the ``metrics.json``
+    beside the file the Dataset was read from. A dict that is not this run's (another
+    method, fleet size or end time, or a run still going) is not used: the figure then says
+    that its numbers are over the saved samples.
+    """
+    given = {}
+    single = hasattr(results, "data_vars") or hasattr(results, "dataset")
+    for item in (results.values() if isinstance(results, Mapping) and not single else [results]):
+        if isinstance(getattr(item, "metrics", None), Mapping):
+            given[str(item.metrics.get("method"))] = item.metrics
+    if metrics is not None:
+        given.update({str(metrics["method"]): metrics} if isinstance(metrics.get("method"), str)
+                     else metrics)
+    return {m: _this_runs(given.get(m) or _metrics_file(ds), ds) for m, ds in runs.items()}
+
+
+def _metrics_file(ds) -> dict | None:
+    source = ds.encoding.get("source")
+    if not source:
+        return None
+    path = Path(source).parent / "metrics.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _this_runs(m, ds) -> dict | None:
+    """``m`` if it is the final metrics of the run saved in ``ds``, else None."""
+    if not isinstance(m, Mapping) or m.get("status") not in ("completed", "failed",
+                                                            "interrupted"):
+        return None
+    t = ds["time"].values
+    spacing = float(np.max(np.diff(t))) if t.size > 1 else np.inf
+    same = (m.get("method") == ds.attrs.get("method")
+            and m.get("n_agents") == ds.sizes["agent"]
+            and t.size > 0 and -1e-9 <= m.get("simulated_time", -1.0) - t[-1] <= spacing + 1e-9)
+    return m if same else None
 
 
 def select(runs: dict, wanted) -> dict:
@@ -128,10 +178,32 @@ def stride(n: int, max_points: int = MAX_POINTS) -> int:
     return max(1, int(np.ceil(n / max_points)))
 
 
+def variable(ds, name: str):
+    """Variable ``name`` of a result as a DataArray; the three-component ones (``pose`` =
+    [x, y, psi], ``velocity``, ``tracking_error``, ``control``, ...: dimension ``axis`` last)
+    whether the file stores them whole (result formats 1-2) or split into a two-component
+    and a heading part (format 3; :func:`flotilla.dataset.stacked` joins them)."""
+    if name in ds.data_vars:
+        return ds[name]
+    from .. import dataset
+
+    if name not in getattr(dataset, "COMBINED", {}):
+        raise ResultError(name, "no such variable in this result; have "
+                          + ", ".join(map(str, ds.data_vars)))
+    return dataset.stacked(ds, name)
+
+
+def values(ds, name: str) -> np.ndarray:
+    """:func:`variable` as a NumPy array."""
+    return variable(ds, name).values
+
+
 def series(ds, name: str, t0: float | None = None, t1: float | None = None,
            max_points: int = MAX_POINTS, **sel):
     """(t, values) of variable ``name`` restricted to [t0, t1] and ``sel``, decimated."""
-    da = ds[name]
+    if "agent" in sel:  # one agent first, so a split variable is joined for it alone
+        ds = ds.sel(agent=sel.pop("agent"))
+    da = variable(ds, name)
     if sel:
         da = da.sel(**sel)
     t = ds["time"].values

@@ -162,7 +162,7 @@ def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 1
     method, ds = c.main_run(c.as_runs(results), method)
 
     t = ds["time"].values
-    pose = ds["pose"].values
+    pose = c.values(ds, "pose")
     vsp = ds["vsp_position"].values
     n = pose.shape[1]
     idx = frame_indices(t, fps, speed)

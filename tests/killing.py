@@ -19,8 +19,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def child_env() -> dict:
+    """The environment of a child `flotilla` process: it imports the flotilla this process
+    imported (the source tree, or the installed package in CI), so that the scenario's path
+    recorded in result.nc is the same in both."""
+    import flotilla
+
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    src = Path(flotilla.__file__).resolve().parent.parent
+    if src == (ROOT / "src").resolve():
+        env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 
 

@@ -78,6 +78,14 @@ def test_fig03_obstacle_distances(paper_datasets):
     # in-memory datasets carry no metrics: the minimum says it is over the saved samples
     text = axes[0].texts[0].get_text()
     assert text.startswith("min over saved samples ")
+    # ... and it is that minimum, recomputed here from the saved positions of every run
+    import re
+
+    shown = float(re.search(r"min over saved samples ([0-9.]+) m", text).group(1))
+    o1 = np.array([500.0, 150.0])
+    want = min(float(np.linalg.norm(ds.position.values - o1, axis=-1).min())
+               for ds in paper_datasets.values())
+    assert abs(shown - want) <= 5e-3 * want  # shown to 3 significant digits
 
 
 def test_fig04_inter_agent_distances(paper_datasets):

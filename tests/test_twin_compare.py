@@ -64,7 +64,7 @@ RTOL = 1e-12
 #: Outputs of engine.step.rhs; the twin's key for each is the same (psi_d_dot is the twin's
 #: ds["psi_d"]).
 OUTPUT_KEYS = ("desired_pose", "tracking_error", "funnel", "nu_c", "nu_f", "e2", "control", "f",
-               "f_estimate", "prediction_error", "tau", "psi_d_dot")
+               "f_estimate", "prediction_error", "tau", "psi_d_dot", "applied_control")
 
 # Small fleet: rotated formation (psi_r != 0, so R2(psi_r) l_i is exercised), a slot velocity
 # that is not along x, two obstacles, coarse RBF grid (P = 3*3*2 = 18), saddle remedy on.
@@ -108,6 +108,12 @@ width = 0.7
 # The same fleet with the printed law (saddle remedy off) and a different funnel.
 SMALL_FLEET_PRINTED = (SMALL_FLEET.replace('saddle_remedy = "tangential"', 'saddle_remedy = "none"')
                        + "\n[funnel]\namplitude = 4.0\ndecay = 0.2\nfloor = 0.5\n")
+
+# The same fleet in a current across its path, with thrust limits that bind (ocean.current,
+# vehicles.actuators).
+SMALL_FLEET_OCEAN = (SMALL_FLEET + "\n[current]\nspeed = 0.6\ndirection = 2.0\n"
+                     "\n[actuator]\nmax_force = [300.0, 200.0, 40.0]\n")
+
 
 def paper_params():
     p, _ = flotilla.load_scenario("paper").params()
@@ -314,7 +320,8 @@ def compare_rhs(t, x, p, where, ep=None):
 # times when the slots pass O2/O3 (t ~ 70-130 s) and O1 (t ~ 240-320 s).
 CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-remedy", SMALL_FLEET, 5, (0.0, 20.0)),
-         ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0))]
+         ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0)),
+         ("small-ocean", SMALL_FLEET_OCEAN, 5, (0.0, 20.0))]
 
 
 @pytest.fixture(scope="module")
@@ -475,3 +482,23 @@ def test_short_closed_loop_run_matches_twin():
         _close(getattr(rec, field)[-1], out_t[key], f"run record {field}", rtol=1e-10,
                tag="run")
 
+
+
+def test_the_ocean_case_exercises_the_current_and_the_limits(base_params):
+    """In the small-ocean case the limits bind at some of the compared states (applied !=
+    command) and the current changes f (the comparison above would not see a missing term
+    otherwise)."""
+    p = base_params["small-ocean"]
+    ep = prepare(p)
+    assert ep.use_current and ep.use_limits
+    rng = np.random.default_rng([20240531, 0, len("small-ocean")])
+    clipped = changed = 0
+    for _ in range(5):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        _, out = rhs(t, x, ep)
+        clipped += int(np.sum(out.applied_control != out.control))
+        s = to_twin(x, p)
+        still = twin.plant_f(s["velocity"], p)
+        changed += int(np.sum(np.abs(out.f - still) > 1e-6))
+    assert clipped > 0 and changed > 0

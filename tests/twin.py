@@ -99,6 +99,26 @@ def plant_f(nu, p):
     return (-c_nu - d_nu) / np.asarray(p.mass)
 
 
+def plant_f_in_current(nu, psi, p):
+    """The plant's f in an irrotational current V_c (earth frame), written independently:
+    f = M^-1 (-C(nu_r) nu_r - D(nu_r) nu_r) + d/dt(R^T V_c), nu_r = nu - R^T [V_c, 0]."""
+    vc = np.asarray(getattr(p, "current", np.zeros(2)), float)
+    c, s = np.cos(psi), np.sin(psi)
+    u_c = c * vc[0] + s * vc[1]  # R^T V_c
+    v_c = -s * vc[0] + c * vc[1]
+    nu_cur = np.stack([u_c, v_c, np.zeros_like(u_c)], axis=-1)
+    r = nu[:, 2]
+    # d/dt (R(psi)^T V_c) = r [v_c, -u_c, 0] (V_c constant over ground)
+    rotation = np.stack([r * v_c, -r * u_c, np.zeros_like(r)], axis=-1)
+    return plant_f(nu - nu_cur, p) + rotation
+
+
+def applied_force(mu, p):
+    """tau = clip(mu, -max_force, max_force) per axis (no limits: mu)."""
+    lim = np.asarray(getattr(p, "max_force", np.full(3, np.inf)), float)
+    return np.clip(mu, -lim, lim)
+
+
 def pose_rate(pose, nu):
     """eta_dot = R(psi) nu, eq. 41."""
     return rotate(pose[:, 2], nu)
@@ -364,18 +384,20 @@ def rhs(t, s, p):
     f_hat = nn_output(s["weights"], phi)
     mu = control_law(psi, f_hat, nu_f, z1, h, e2, p)
 
-    # plant (eq. 41), SPEM (eq. 53), weights (eq. 54), indexes (sec. 6)
-    f_true = plant_f(nu, p)
+    # plant (eq. 41) in the current, with the thrusters' limits; SPEM (eq. 53) with the
+    # applied force; weights (eq. 54), indexes (sec. 6)
+    f_true = plant_f_in_current(nu, psi, p)
+    applied = applied_force(mu, p)
     chi = nu - s["nu_hat"]
     ds = {
         "pose": pose_rate(pose, nu),
-        "velocity": velocity_rate(f_true, mu, p),
+        "velocity": velocity_rate(f_true, applied, p),
         "vsp_position": pv.copy(),
         "vsp_velocity": tau,
         "psi_d": psi_d_dot,
         "nu_e": nu_e_dot,
         "nu_g": nu_g_dot,
-        "nu_hat": spem_rate(f_hat, mu, chi, p),
+        "nu_hat": spem_rate(f_hat, applied, chi, p),
         "weights": weight_rate(s["weights"], phi, e2, chi, p),
         "integrals": integral_rates(t, e1, f_true - f_hat),
     }
@@ -389,6 +411,7 @@ def rhs(t, s, p):
         "nu_f": nu_f,
         "e2": e2,
         "control": mu,
+        "applied_control": applied,
         "f": f_true,
         "f_estimate": f_hat,
         "prediction_error": chi,

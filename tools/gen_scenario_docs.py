@@ -192,7 +192,8 @@ def _interval(spec: Key, integer: bool) -> str:
     if spec.lo is None and spec.hi is None:
         return ""
     lo = "(-inf" if spec.lo is None else ("(" if spec.lo_open else "[") + _num(spec.lo, integer)
-    hi = "inf)" if spec.hi is None else _num(spec.hi, integer) + (")" if spec.hi_open else "]")
+    hi = ("inf]" if spec.inf_ok else "inf)") if spec.hi is None else \
+        _num(spec.hi, integer) + (")" if spec.hi_open else "]")
     return f"{lo}, {hi}"
 
 

@@ -79,6 +79,7 @@ COMBINED = {
     "f": ("f_linear", "f_yaw"),
     "f_estimate": ("f_estimate_linear", "f_estimate_yaw"),
     "prediction_error": ("prediction_error_linear", "prediction_error_yaw_rate"),
+    "applied_control": ("applied_control_force", "applied_control_moment"),
 }
 
 #: Variables of result.nc: name -> (dims after time, UDUNITS unit, long_name, description).
@@ -101,6 +102,11 @@ VARIABLES = {
                "m(t) of eq. 48; the same number bounds the heading error, in rad"),
     "control_force": (("agent", "uv"), "N", "control force", "[X, Y] of mu (eq. 50)"),
     "control_moment": (("agent",), "N m", "control yaw moment", "N of mu (eq. 50)"),
+    "applied_control_force": (("agent", "uv"), "N", "applied force",
+                              "[X, Y] of tau = sat(mu), what the thrusters apply "
+                              "(= control_force without [actuator] limits)"),
+    "applied_control_moment": (("agent",), "N m", "applied yaw moment",
+                               "N of tau = sat(mu) (= control_moment without limits)"),
     "virtual_control_linear": (("agent", "uv"), "m s-1", "virtual control velocity",
                                "[u, v] of nu_c (eq. 49)"),
     "virtual_control_yaw_rate": (("agent",), "rad s-1", "virtual control yaw rate",
@@ -222,6 +228,9 @@ def upgrade(ds: xr.Dataset) -> xr.Dataset:
         out[one] = old.isel(axis=2).drop_vars("axis", errors="ignore")
         out = out.drop_vars(whole)
     out = out.drop_vars("axis", errors="ignore")
+    if "applied_control_force" not in out and "control_force" in out:  # no limits before
+        out["applied_control_force"] = out["control_force"]
+        out["applied_control_moment"] = out["control_moment"]
     for name in VARIABLES:
         if name in out.data_vars:
             out[name].attrs = variable_attrs(name)

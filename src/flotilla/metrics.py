@@ -48,6 +48,17 @@ def windows(runs: list, dt: float) -> list[list[float]]:
     return [[round(first * dt, 10), round(last * dt, 10)] for first, last in runs]
 
 
+def actuator_metrics(mon, t_end: float) -> dict:
+    """max |tau| of the applied force, the fraction of the run at a thrust limit (a sum of dt
+    over steps over their count times dt: to 1e-12) and the control energy, per agent."""
+    return {
+        "max_applied_control": [[float(x) for x in row] for row in mon.max_applied],
+        "saturated_fraction": [round(min(1.0, float(x) / t_end), 12) if t_end > 0 else 0.0
+                               for x in mon.saturated_time],
+        "control_energy": [float(x) for x in mon.control_energy],
+    }
+
+
 def compute(raw, scenario, p, dt: float, status: str) -> dict:
     """metrics.json content for a :class:`~flotilla.engine.loop.RawRun`."""
     mon = raw.monitor
@@ -118,6 +129,7 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         "rbf_grid_exit_time_after_transient": grid_late,
         "max_heading_rate_demand": [float(x) for x in mon.max_heading_rate],
         "max_control": [[float(x) for x in row] for row in mon.max_control],
+        **actuator_metrics(mon, t_end),
         "stalls": stalls,
         "saddle_remedy": scenario["planner"]["saddle_remedy"],
         "warnings": warnings,

@@ -56,6 +56,10 @@ class Params(NamedTuple):
     composite: float  #: 1.0: weight law with e2 + lx chi; 0.0: e2 only (NNL)
     rbf_centres: np.ndarray  #: (P, 3) RBF centres on (u, v, r)
     rbf_width: float  #: RBF width J (eq. 7)
+    #: (2,) water velocity over ground V [cos beta, sin beta], m/s (earth frame; ocean.current)
+    current: np.ndarray = np.zeros(2)
+    #: (3,) thrust limits [X, Y, N], N, N, N m; inf: none (vehicles.actuators)
+    max_force: np.ndarray = np.full(3, np.inf)
 
 
 class Watch(NamedTuple):
@@ -71,7 +75,7 @@ class Watch(NamedTuple):
 
 
 def method_params(p: Params, method: str) -> Params:
-    """The paper's three methods as parameter settings (section 6, ``READING.md`` section 4).
+    """The paper's three methods as parameter settings (section 6; docs/reading.md, section 7).
 
     ``CNL-FC``: unchanged. ``CNL``: finite-time terms off (kc1 = kc2 = kc3 = 0).
     ``NNL``: weights learn from the tracking error only (composite = 0).

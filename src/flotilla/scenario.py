@@ -61,6 +61,7 @@ class Key:
     hi_open: bool = False
     length: int | None = None  # vec length, or row length for rows
     choices: tuple = ()
+    inf_ok: bool = False  # +inf allowed (a limit that is not there)
 
     def allowed(self) -> str:
         if self.kind == "str":
@@ -69,7 +70,8 @@ class Key:
             return "true or false"
         rng = self.range_text()
         if self.kind == "vec":
-            return f"an array of {self.length} finite numbers" + (f", each {rng}" if rng else "")
+            what = "numbers (inf: none)" if self.inf_ok else "finite numbers"
+            return f"an array of {self.length} {what}" + (f", each {rng}" if rng else "")
         if self.kind == "ints":
             return f"an array of {self.length} integers" + (f", each {rng}" if rng else "")
         if self.kind == "rows":
@@ -178,6 +180,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "rate": _f(0.1, "", "learning rate lambda (eq. 54)", **NONNEG),
         "leakage": _f(0.01, "", "weight leakage k4 (eq. 54)", **NONNEG),
     },
+    "current": {
+        "speed": _f(0.0, "m/s", "speed V of the water over ground (0: still water, the paper)",
+                    lo=0.0, hi=5.0),
+        "direction": _f(0.0, "rad", "direction beta the water flows toward, from +x",
+                        lo=-10.0, hi=10.0),
+    },
+    "actuator": {
+        "max_force": Key("vec", [math.inf] * 3, "N, N, N m",
+                         "thrust limits [X, Y, N]: the applied force is the command clipped to "
+                         "+-max_force (inf: no limit, the paper)", length=3, lo=0.0,
+                         inf_ok=True),
+    },
     "rbf": {
         "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
                      length=3, lo=1, hi=64),
@@ -225,7 +239,7 @@ class _Checker:
             v = int(v) if integer else float(v)
         except OverflowError:  # an integer too large for a float
             self.fail(name, v, spec.allowed())
-        if not integer and not math.isfinite(v):
+        if not integer and not math.isfinite(v) and not (spec.inf_ok and v == math.inf):
             self.fail(name, v, spec.allowed())
         if spec.lo is not None and (v < spec.lo or (spec.lo_open and v == spec.lo)):
             self.fail(name, v, spec.allowed())
@@ -347,7 +361,10 @@ class Scenario:
             k1=ct["k1"], kc1=ct["kc1"], kr=ct["kr"], k2=ct["k2"], kc2=ct["kc2"],
             lev_ka=v["differentiator"]["kappa1"], lev_kb=v["differentiator"]["kappa2"],
             k3=lr["k3"], lx=lr["lambda_chi"], kc3=lr["kc3"], lam=lr["rate"], k4=lr["leakage"],
-            composite=1.0, rbf_centres=centres, rbf_width=rbf["width"])
+            composite=1.0, rbf_centres=centres, rbf_width=rbf["width"],
+            current=v["current"]["speed"] * np.array([math.cos(v["current"]["direction"]),
+                                                      math.sin(v["current"]["direction"])]),
+            max_force=np.array(v["actuator"]["max_force"], float))
         sim = v["simulation"]
         w = Watch(sim["stall_speed"], sim["stall_time"], sim["stall_ends_run"], sim["transient"],
                   sim["settle_band"], centres.min(axis=0), centres.max(axis=0))

@@ -181,6 +181,9 @@ class Monitor(NamedTuple):
     max_heading_rate: np.ndarray  #: (N,) max |psi_d_dot|, rad/s
     max_control: np.ndarray  #: (N, 3) max |mu|
     grid_out_late: np.ndarray  #: (N,) time with nu outside the RBF grid box at t >= transient
+    saturated_time: np.ndarray  #: (N,) time with some axis of the applied force at its limit, s
+    max_applied: np.ndarray  #: (N, 3) max |tau| (applied force)
+    control_energy: np.ndarray  #: (N,) sum over steps of |tau . nu| dt, J
 
 
 def new_monitor(n: int, k: int) -> Monitor:
@@ -188,7 +191,7 @@ def new_monitor(n: int, k: int) -> Monitor:
         np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
         np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
         np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
-        np.zeros((n, 3)), np.zeros(n))
+        np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n))
 
 
 class Record(NamedTuple):
@@ -209,6 +212,7 @@ class Record(NamedTuple):
     prediction_error: np.ndarray
     weight_norm: np.ndarray
     integrals: np.ndarray
+    applied_control: np.ndarray  #: tau = sat(mu), the force the thrusters apply
 
 
 @jit
@@ -216,7 +220,8 @@ def new_record(n_save, n):
     z3 = np.zeros((n_save, n, 3))
     return Record(np.zeros(n_save), z3.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(n_save),
                   z3.copy(), z3.copy(), np.zeros((n_save, n, 2)), np.zeros((n_save, n, 2)),
-                  z3.copy(), z3.copy(), z3.copy(), np.zeros((n_save, n)), np.zeros((n_save, n, 4)))
+                  z3.copy(), z3.copy(), z3.copy(), np.zeros((n_save, n)), np.zeros((n_save, n, 4)),
+                  z3.copy())
 
 
 @jit
@@ -225,7 +230,8 @@ def truncate(rec, j):
     return Record(rec.time[:j], rec.pose[:j], rec.velocity[:j], rec.desired_pose[:j],
                   rec.tracking_error[:j], rec.funnel[:j], rec.control[:j], rec.virtual_control[:j],
                   rec.vsp_position[:j], rec.vsp_velocity[:j], rec.f[:j], rec.f_estimate[:j],
-                  rec.prediction_error[:j], rec.weight_norm[:j], rec.integrals[:j])
+                  rec.prediction_error[:j], rec.weight_norm[:j], rec.integrals[:j],
+                  rec.applied_control[:j])
 
 
 def concat_records(records: list) -> Record:
@@ -282,6 +288,10 @@ class EngineParams(NamedTuple):
     axis_v: np.ndarray
     axis_r: np.ndarray
     use_cells: bool  #: N >= cell_min: cell list for the repulsion and the min distance
+    current: np.ndarray  #: (2,) water velocity over ground, m/s (ocean.current)
+    use_current: bool  #: the current is not zero
+    max_force: np.ndarray  #: (3,) thrust limits, N, N, N m (vehicles.actuators)
+    use_limits: bool  #: some limit is finite
 
 
 def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
@@ -308,7 +318,8 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
         float(p.k2), float(p.kc2), float(p.lev_ka), float(p.lev_kb), float(p.k3),
         float(p.kc3 * p.lx ** p.kr), float(p.composite * p.lx), float(p.lam), float(p.k4),
         float(p.rbf_width), f64(p.rbf_centres), axes is not None, f64(au), f64(av), f64(ar),
-        bool(n >= cell_min))
+        bool(n >= cell_min), f64(p.current), bool(np.any(np.asarray(p.current) != 0.0)),
+        f64(p.max_force), bool(np.any(np.isfinite(p.max_force))))
 
 
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",

@@ -53,6 +53,8 @@ def store(rec, j, t, x, ep, ws):
             rec.tracking_error[j, i, a] = ws.e[a, i]
             rec.virtual_control[j, i, a] = ws.nu_c[a, i]
             rec.control[j, i, a] = control_input(ep.mass, ws.acc, a, i)
+            rec.applied_control[j, i, a] = control_input(
+                ep.mass, ws.acc_app if ep.use_limits else ws.acc, a, i)
             rec.f[j, i, a] = ws.f[a, i]
             rec.f_estimate[j, i, a] = ws.f_hat[a, i]
             rec.prediction_error[j, i, a] = ws.chi[a, i]

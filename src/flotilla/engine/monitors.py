@@ -172,6 +172,25 @@ def agent_monitors(t, dt, s, e, m, acc, mass, psi_d_dot, w, mon):
 
 
 @jit
+def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
+    """Time with some axis of the applied force tau = M acc_app at its limit, max |tau| per
+    axis, and the control energy sum of |tau . nu| dt (a right Riemann sum over the steps:
+    each step counts the power at its end state) of every agent."""
+    for i in range(s.pose.shape[0]):
+        at_limit = False
+        power = 0.0
+        for a in range(3):
+            tau = control_input(mass, acc_app, a, i)
+            if abs(tau) >= max_force[a] * (1.0 - 1e-12):  # at it, to the rounding of M M^-1
+                at_limit = True
+            mon.max_applied[i, a] = max(mon.max_applied[i, a], abs(tau))
+            power += tau * s.velocity[i, a]
+        if at_limit:
+            mon.saturated_time[i] += dt
+        mon.control_energy[i] += abs(power) * dt
+
+
+@jit
 def check(t, x, dt, ep, w, mon, ws):
     """The checks and monitor updates for a finite state x at t, from the signals the step
     left in ws. Returns (code, agent, axis, active)."""
@@ -185,6 +204,8 @@ def check(t, x, dt, ep, w, mon, ws):
         return code, i, k, False
     distance_monitors(t, s, ep.obstacles, ep.use_cells, ws.rep, ws.cells, mon)
     stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, VSP_PSI], w, mon)
+    actuator_monitors(dt, s, ws.acc_app if ep.use_limits else ws.acc, ep.mass, ep.max_force,
+                      mon)
     if stalled >= 0 and w.stall_ends_run:
         return VSP_STALLED, stalled, -1, active
     return OK, -1, -1, active

@@ -34,6 +34,8 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
                                   prediction_error, spem, weight_coefficients, weight_rate,
                                   weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
+from ..ocean.current import add_frame_rotation, body_current, relative_velocity
+from ..vehicles.actuators import saturate
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vmath import cos_sin, jit, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, VSP_P, VSP_PSI, VSP_Q,
@@ -74,6 +76,9 @@ class Work(NamedTuple):
     cells: Cells
     wc: np.ndarray  #: (25,) weight_coefficients(dt)
     wc_sub: np.ndarray  #: (25,) weight_coefficients(dt / SUBSTEPS)
+    acc_app: np.ndarray  #: (3, N) M^-1 tau, the applied force (= acc without limits)
+    nu_cur: np.ndarray  #: (3, N) the current in the body frame
+    nu_r: np.ndarray  #: (3, N) the velocity through the water
 
 
 @jit
@@ -90,7 +95,8 @@ def new_work(ep, dt):
                 np.zeros((4, n, n_p)), np.zeros((4, n)),
                 np.zeros(ep.axis_v.shape[0] * ep.axis_r.shape[0]), np.zeros((4, 3, n)),
                 new_cells(n),
-                weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak))
+                weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak),
+                z3.copy(), z3.copy(), z3.copy())
 
 
 @jit_stage
@@ -161,11 +167,21 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
     control_law(nu, ws.nu_c, ws.f_hat, nu_f, ws.cos, ws.sin, ws.z, ws.h_inv, ep.k2, ep.kc2,
                 ep.kr, ws.e2, ws.acc)  # eq. 50
+    acc = ws.acc
+    if ep.use_limits:  # the thrusters apply sat(mu) (vehicles.actuators)
+        saturate(ws.acc, ep.mass, ep.inv_mass, ep.max_force, ws.acc_app)
+        acc = ws.acc_app
     kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
-    uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
-    dynamics(ws.f, ws.acc, k[NU:NU + 3])  # eq. 41
+    if ep.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
+        body_current(ep.current, ws.cos, ws.sin, ws.nu_cur)
+        relative_velocity(nu, ws.nu_cur, ws.nu_r)
+        uncertainty(ws.nu_r, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
+        add_frame_rotation(nu, ws.nu_cur, ws.f)
+    else:
+        uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
+    dynamics(ws.f, acc, k[NU:NU + 3])  # eq. 41
     prediction_error(nu, y[NU_HAT:NU_HAT + 3], ws.chi)  # eq. 52
-    spem(ws.f_hat, ws.acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
+    spem(ws.f_hat, acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
     learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
     index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
 
@@ -232,6 +248,7 @@ class Outputs(NamedTuple):
     f: np.ndarray  #: (N, 3) true f(nu)
     f_estimate: np.ndarray  #: (N, 3) W^T phi(nu)
     prediction_error: np.ndarray  #: (N, 3) chi = nu - nu_hat
+    applied_control: np.ndarray  #: (N, 3) tau = sat(mu), what the thrusters apply
 
 
 @jit
@@ -253,13 +270,15 @@ def rhs(t, x, ep):
     weight_rate(s.weights, ws.phi[0], ws.g[0], ep.lam, ep.k4, ds.weights)
     m, _ = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     mu = np.empty((3, n))
+    tau = np.empty((3, n))
     for a in range(3):
         for i in range(n):
             mu[a, i] = control_input(ep.mass, ws.acc, a, i)
+            tau[a, i] = control_input(ep.mass, ws.acc_app if ep.use_limits else ws.acc, a, i)
     eta_d = ws.vs[0, VSP_Q:VSP_Q + 3].T.copy()
     out = Outputs(d[VSP_P:VSP_P + 2].T.copy(), d[VSP_PSI].copy(), eta_d, ws.e.T.copy(), m,
                   ws.nu_c.T.copy(), k[NU_E:NU_E + 3].T.copy(), ws.e2.T.copy(), mu.T.copy(),
-                  ws.f.T.copy(), ws.f_hat.T.copy(), ws.chi.T.copy())
+                  ws.f.T.copy(), ws.f_hat.T.copy(), ws.chi.T.copy(), tau.T.copy())
     return x_dot, out
 
 

@@ -1,0 +1,38 @@
+"""Thrusters that cannot give every force: static saturation of the commanded force.
+
+``[actuator] max_force = [X, Y, N]`` (N, N, N m; inf: no limit, the paper's vehicle). The
+controller commands mu (eq. 50); the thrusters apply
+
+    tau = sat(mu) = clip(mu, -max_force, max_force)        (per axis)
+
+evaluated with the control law at every RK4 stage (a static function of the command). The
+applied force drives the plant (eq. 41) and the serial-parallel estimation model (eq. 53,
+which models the plant); mu stays the controller's command, recorded as ``control`` beside
+``applied_control``. With every limit infinite the engine does not call this function, so a
+run without ``[actuator]`` is the paper's, bit for bit.
+
+Arrays are (axis, agent), agents contiguous.
+"""
+
+from __future__ import annotations
+
+from ..vmath import jit
+
+
+@jit
+def saturate(acc, mass, inv_mass, max_force, acc_applied):
+    """M^-1 sat(M acc) into ``acc_applied`` (3, N), from the commanded acceleration
+    ``acc`` = M^-1 mu (3, N); returns nothing."""
+    for a in range(3):
+        lim = max_force[a]
+        for i in range(acc.shape[1]):
+            mu = mass[a] * acc[a, i]
+            if mu > lim:
+                acc_applied[a, i] = lim * inv_mass[a]
+            elif mu < -lim:
+                acc_applied[a, i] = -lim * inv_mass[a]
+            else:  # inside the limits: the command exactly
+                acc_applied[a, i] = acc[a, i]
+
+
+__all__ = ["saturate"]

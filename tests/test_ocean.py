@@ -1,0 +1,141 @@
+"""The ocean and the thrusters: a current (relative-velocity hydrodynamics) and thrust limits
+(static saturation). The engine's equations are compared with the NumPy twin per step in
+tests/test_twin_compare.py (case small-ocean); here: exact solutions, the limits held at every
+step, what the keys accept, and that a run without them is the still-water run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import flotilla
+from flotilla.errors import ScenarioError
+
+V, BETA = 0.5, 0.7  # a current of 0.5 m/s toward 40 degrees from +x
+PSI0 = 0.3
+
+DRIFT = f"""
+[simulation]
+duration = 100.0
+dt = 0.01
+save_interval = 1.0
+
+[reference]
+position = [0.0, 0.0]
+velocity = [1.0, 0.0]
+
+[formation]
+offsets = [[10.0, 0.0]]
+
+[initial]
+pose = [[10.0, 0.0, {PSI0}]]
+velocity = [[{V * math.cos(BETA - PSI0)!r}, {V * math.sin(BETA - PSI0)!r}, 0.0]]
+
+[current]
+speed = {V}
+direction = {BETA}
+
+[actuator]
+max_force = [0.0, 0.0, 0.0]
+
+[funnel]
+amplitude = 1000.0
+decay = 0.001
+"""
+
+
+def test_an_auv_without_thrust_drifts_with_the_water():
+    """Zero thrust (max_force = 0), starting at the water's velocity: the velocity through
+    the water stays 0, so the AUV moves with the current, x(t) = x0 + V_c t, exactly (the
+    RK4 of a constant velocity), heading and body velocity constant."""
+    r = flotilla.simulate(flotilla.parse_scenario(DRIFT))
+    assert r.status == "completed", r.failure
+    ds = r.dataset
+    t = ds.time.values
+    want = np.array([10.0, 0.0]) + V * np.array([math.cos(BETA), math.sin(BETA)]) * t[:, None]
+    np.testing.assert_allclose(ds.position.values[:, 0], want, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ds.heading.values[:, 0], PSI0, rtol=0, atol=1e-12)
+    assert np.all(ds.applied_control_force.values == 0.0)
+    assert np.any(ds.control_force.values != 0.0)  # the controller did ask for thrust
+    assert r.metrics["saturated_fraction"] == [1.0]  # at its (zero) limit all along
+    assert r.metrics["control_energy"] == [0.0]
+
+
+@pytest.fixture(scope="module")
+def limited():
+    s = (flotilla.load_scenario("paper").with_value("simulation.duration", 30.0)
+         .with_value("actuator.max_force", [3000.0, 2500.0, 1500.0])
+         .with_value("current.speed", 0.3).with_value("current.direction", 1.2))
+    return s, flotilla.simulate(s)
+
+
+def test_the_applied_force_stays_within_the_limits_at_every_step(limited):
+    s, r = limited
+    lim = np.array(s["actuator"]["max_force"])
+    ds = r.dataset
+    applied = np.concatenate([ds.applied_control_force.values,
+                              ds.applied_control_moment.values[..., None]], axis=-1)
+    command = np.concatenate([ds.control_force.values, ds.control_moment.values[..., None]],
+                             axis=-1)
+    ulp = 1e-12 * lim  # tau = M (M^-1 tau): one rounding
+    assert np.all(np.abs(applied) <= lim + ulp)  # every saved sample
+    assert np.all(np.array(r.metrics["max_applied_control"]) <= lim + ulp)  # every step
+    # the limits bind (else this test shows nothing) and the applied force is the clip
+    assert np.any(np.abs(command) > lim)
+    np.testing.assert_allclose(applied, np.clip(command, -lim, lim), rtol=1e-15, atol=0)
+    frac = np.array(r.metrics["saturated_fraction"])
+    assert np.any(frac > 0.0) and np.all(frac < 1.0)
+    assert np.all(np.array(r.metrics["control_energy"]) > 0.0)
+
+
+def test_control_energy_is_the_sum_of_the_power(limited):
+    """control_energy = sum over steps of |tau . nu| dt; from the samples saved every 0.1 s
+    the same sum over the coarser grid agrees to a few per cent (a check of the definition,
+    not of its rounding)."""
+    s, r = limited
+    ds = r.dataset
+    tau = np.concatenate([ds.applied_control_force.values,
+                          ds.applied_control_moment.values[..., None]], axis=-1)
+    nu = np.concatenate([ds.linear_velocity.values, ds.yaw_rate.values[..., None]], axis=-1)
+    power = np.abs(np.sum(tau * nu, axis=-1))  # (T, N)
+    coarse = np.sum(power[1:], axis=0) * s["simulation"]["save_interval"]
+    np.testing.assert_allclose(r.metrics["control_energy"], coarse, rtol=0.05)
+
+
+def test_without_the_sections_the_run_is_the_still_water_run(short_paper):
+    """[current] speed 0 and infinite limits are the defaults, and the engine then skips both
+    models: the same numbers bit for bit as a scenario that never names them."""
+    a = flotilla.simulate(short_paper)
+    b = flotilla.simulate(short_paper.with_value("current.speed", 0.0)
+                          .with_value("actuator.max_force", [math.inf] * 3))
+    for name in a.dataset.data_vars:
+        np.testing.assert_array_equal(a.dataset[name].values, b.dataset[name].values)
+    np.testing.assert_array_equal(a.dataset.applied_control_force.values,
+                                  a.dataset.control_force.values)
+
+
+@pytest.mark.parametrize("key,value,allowed", [
+    ("current.speed", -0.1, "a finite number >= 0 and <= 5"),
+    ("current.speed", 5.5, "a finite number >= 0 and <= 5"),
+    ("current.speed", math.nan, "a finite number >= 0 and <= 5"),
+    ("current.direction", 12.0, "a finite number >= -10 and <= 10"),
+    ("actuator.max_force", [1000.0, -1.0, 10.0], "an array of 3 numbers (inf: none), each >= 0"),
+    ("actuator.max_force", [1000.0, 10.0], "an array of 3 numbers (inf: none), each >= 0"),
+    ("actuator.max_force", [math.nan, 1.0, 1.0], "an array of 3 numbers (inf: none), each >= 0"),
+    ("actuator.max_force", [-math.inf, 1.0, 1.0], "an array of 3 numbers (inf: none), each >= 0"),
+])
+def test_bad_values_are_refused_with_one_line(short_paper, key, value, allowed):
+    with pytest.raises(ScenarioError) as exc:
+        short_paper.with_value(key, value)
+    assert str(exc.value).endswith(f": {allowed}")
+    assert exc.value.key.startswith(key)
+
+
+def test_the_toml_round_trip_keeps_an_infinite_limit(short_paper, tmp_path):
+    s = short_paper.with_value("actuator.max_force", [2000.0, math.inf, 500.0])
+    path = tmp_path / "s.toml"
+    path.write_text(s.to_toml())
+    again = flotilla.load_scenario(path)
+    assert again["actuator"]["max_force"] == [2000.0, math.inf, 500.0]
+    json.dumps(again.given["actuator"], allow_nan=True)

@@ -20,6 +20,9 @@ Cases
      ``flotilla run`` does) for 2,000 s and for 20,000 s (quick: 200 s and 2,000 s), and the
      long one kept in memory (``simulate()`` then ``Result.save``) as the baseline; the
      ratio is the peak RSS of the long streamed run over the short one's (target <= 1.2)
+  f  the ocean and the vehicle: the paper run (500 s; quick: 20 s) with a 0.5 m/s current
+     across the path and thrust limits of 5000 N / N m, against the same run without them;
+     the ratio is with / without (target <= 1.3; sensor noise is not implemented yet)
 
 The baseline integrates the same scenario with the twin's RK4 step (dynamics only: it checks
 no failures and saves nothing). Its cost per step is constant, so for long or large cases it
@@ -53,7 +56,8 @@ TAG = "BENCH_RESULT "
 TARGETS = {"a": "steady <= 0.8 s", "b": ">= 1200 scenario-s per wall-s on 2 cores",
            "c": "N = 1000 <= 30 s; exponent (N = 100..1000) <= 1.1",
            "d": "cold <= 30 s, warm <= 8 s",
-           "e": "peak RSS of the 20,000 s streamed run <= 1.2 x the 2,000 s run's"}
+           "e": "peak RSS of the 20,000 s streamed run <= 1.2 x the 2,000 s run's",
+           "f": "paper run with current and thrust limits <= 1.3 x without"}
 
 FULL = {"a_duration": 500.0, "b_count": 64, "b_duration": 100.0,
         "c_sizes": [10, 100, 300, 1000], "c_duration": 100.0, "d_duration": None,
@@ -179,6 +183,12 @@ def worker_memory(args) -> dict:
             "samples": r.metrics["saved_samples"]}
 
 
+def _ocean(duration):
+    return (_paper(duration).with_value("current.speed", 0.5)
+            .with_value("current.direction", math.pi / 2)
+            .with_value("actuator.max_force", [5000.0, 5000.0, 5000.0]))
+
+
 def run_worker(name: str, args: dict) -> dict:
     start = time.perf_counter()
     if name == "a_flotilla":
@@ -195,6 +205,8 @@ def run_worker(name: str, args: dict) -> dict:
         out = worker_paper_cli(args)
     elif name == "e_memory":
         out = worker_memory(args)
+    elif name == "f_ocean":
+        out = worker_flotilla_single(lambda a: _ocean(a["duration"]), args)
     else:
         raise SystemExit(f"unknown worker {name!r}")
     out["peak_mib"] = _peak_mib()
@@ -332,6 +344,21 @@ def run_cases(cases: str, cfg: dict, budget: float, log) -> dict:
                          "streamed run over the short one's",
                          "extra": f"result.nc {r['result_mib']:.0f} MiB"})
             log(rows[-1])
+    if "f" in cases:
+        f = {"duration": cfg["a_duration"], "budget": budget}
+        still = child("a_flotilla", f)
+        ocean = child("f_ocean", f)
+        ratio = ocean["time_s"] / still["time_s"]
+        summary["f_ratio"] = ratio
+        for label, r in (("still water, unbounded thrust", still),
+                         ("0.5 m/s current across, limits 5000", ocean)):
+            rows.append({"case": "f", "what": f"paper {cfg['a_duration']:g} s, {label}",
+                         "flotilla_s": r["time_s"], "first_call_s": r["first_call_s"],
+                         "baseline_s": None, "ratio": ratio if r is ocean else None,
+                         "flotilla_peak_mib": r["peak_mib"], "baseline_peak_mib": None,
+                         "status": r["status"], "note": "ratio: with / without",
+                         "extra": ""})
+            log(rows[-1])
     return {"rows": rows, "summary": summary}
 
 
@@ -404,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--json", metavar="FILE", help="also save the results as JSON")
     ap.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown "
                     "('-' for standard output)")
-    ap.add_argument("--cases", default="abcde", help="which cases to run (default abcde)")
+    ap.add_argument("--cases", default="abcdef", help="which cases to run (default abcdef)")
     ap.add_argument("--twin-budget", type=float, default=None, metavar="S",
                     help="seconds the NumPy twin runs per case before scaling (default 20, "
                          "quick 3)")
@@ -424,9 +451,9 @@ def main(argv=None) -> int:
         out = run_worker(args.worker[0], json.loads(args.worker[1]))
         print(TAG + json.dumps(out))
         return 0
-    bad = set(args.cases) - set("abcde")
+    bad = set(args.cases) - set("abcdef")
     if bad:
-        print(f"benchmarks/run.py: --cases = {args.cases!r}: letters among a, b, c, d, e",
+        print(f"benchmarks/run.py: --cases = {args.cases!r}: letters among a, b, c, d, e, f",
               file=sys.stderr)
         return 2
     cfg = dict(QUICK if args.quick else FULL)

@@ -12,6 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
+def _shown(value: object) -> str:
+    """``repr(value)``, cut to 80 characters for a one-line message."""
+    shown = repr(value)
+    return shown if len(shown) <= 80 else shown[:77] + "..."
+
+
 class FlotillaError(Exception):
     """Root of every error flotilla raises on purpose."""
 
@@ -36,9 +42,7 @@ class ScenarioError(FlotillaError, ValueError):
         self.key = key
         self.value = value
         self.allowed = allowed
-        shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        shown = _shown(value)
         super().__init__(f"{self.file}: {key} = {shown}: {allowed}")
 
 
@@ -51,9 +55,7 @@ class ArgumentError(FlotillaError, ValueError):
         self.name = name
         self.value = value
         self.allowed = allowed
-        shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        shown = _shown(value)
         super().__init__(f"{name} = {shown}: {allowed}")
 
 
@@ -122,9 +124,7 @@ class CheckpointError(FlotillaError, ValueError):
         self.key = key
         self.value = value
         self.allowed = allowed
-        shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        shown = _shown(value)
         super().__init__(f"{path}: {key} = {shown}: {allowed}")
 
 

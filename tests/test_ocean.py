@@ -139,3 +139,90 @@ def test_the_toml_round_trip_keeps_an_infinite_limit(short_paper, tmp_path):
     again = flotilla.load_scenario(path)
     assert again["actuator"]["max_force"] == [2000.0, math.inf, 500.0]
     json.dumps(again.given["actuator"], allow_nan=True)
+
+
+# -- sensors ------------------------------------------------------------------------------------
+
+
+def test_white_noise_has_the_requested_std():
+    """10^5 samples of each of the six components of one agent: std within 3 %, mean within
+    3 standard errors of 0, neighbours uncorrelated (|r| < 0.01)."""
+    from numba import njit
+
+    from flotilla.vehicles.sensors import measurement_noise
+
+    std_p, std_v = np.array([0.5, 0.2, 0.03]), np.array([0.05, 0.02, 0.004])
+
+    @njit
+    def draw(n):
+        out = np.empty((n, 6))
+        noise = np.empty((6, 2))
+        for k in range(n):
+            measurement_noise(k * 0.01, 100.0, 42, std_p, std_v, noise)
+            out[k] = noise[:, 1]
+        return out
+
+    x = draw(100_000)
+    want = np.concatenate([std_p, std_v])
+    np.testing.assert_allclose(x.std(axis=0), want, rtol=0.03)
+    assert np.all(np.abs(x.mean(axis=0)) < 3 * want / np.sqrt(len(x)))
+    r = [np.corrcoef(x[:-1, c], x[1:, c])[0, 1] for c in range(6)]
+    assert max(abs(v) for v in r) < 0.01
+
+
+def _noisy(short_paper, **keys):
+    s = short_paper.with_value("simulation.duration", 10.0)
+    for k, v in keys.items():
+        s = s.with_value(f"sensors.{k}", v)
+    return s
+
+
+def test_noise_is_reproducible_and_zero_noise_is_no_noise(short_paper):
+    s = _noisy(short_paper, pose_std=[0.2, 0.2, 0.02], velocity_std=[0.02, 0.02, 0.005],
+               seed=3)
+    a, b = flotilla.simulate(s), flotilla.simulate(s)
+    for name in a.dataset.data_vars:
+        np.testing.assert_array_equal(a.dataset[name].values, b.dataset[name].values)
+    c = flotilla.simulate(s.with_value("sensors.seed", 4))
+    assert not np.array_equal(a.dataset.position.values, c.dataset.position.values)
+    meas = a.dataset.measured_position.values - a.dataset.position.values
+    assert 0.1 < float(meas.std()) < 0.3  # the measured pose carries the 0.2 m noise
+    # every std 0 (and any rate, any seed): bit for bit the run without [sensors]
+    base = short_paper.with_value("simulation.duration", 10.0)
+    zero = _noisy(short_paper, seed=9, rate=25.0)
+    d, e = flotilla.simulate(base), flotilla.simulate(zero)
+    for name in d.dataset.data_vars:
+        np.testing.assert_array_equal(d.dataset[name].values, e.dataset[name].values)
+
+
+def test_noise_is_held_between_samples(short_paper):
+    """At rate 10 Hz (every 10 steps of 0.01 s) the measured pose minus the true one is the
+    noise sample, the same within each 0.1 s period; saved every step here."""
+    s = (_noisy(short_paper, pose_std=[0.3, 0.3, 0.0], rate=10.0)
+         .with_value("simulation.save_interval", 0.01).with_value("simulation.duration", 1.0))
+    ds = flotilla.simulate(s).dataset
+    n = ds.measured_position.values - ds.position.values  # (T, N, 2)
+    k = np.floor(ds.time.values * 10.0 + 1e-6).astype(int)
+    for period in range(10):
+        inside = n[k == period]
+        np.testing.assert_allclose(inside, inside[:1].repeat(len(inside), 0), rtol=0, atol=1e-9)
+    assert not np.allclose(n[k == 0][0], n[k == 1][0])
+    np.testing.assert_array_equal(ds.measured_heading.values, ds.heading.values)  # std 0
+
+
+def test_a_measured_error_beyond_the_funnel_gives_no_nan(short_paper):
+    """Pose noise of 5 m against a funnel floor of 1 m: the measured error keeps reaching the
+    wall while the true error need not. The controller gets it kept inside (no NaN), the
+    time is counted, and the run ends either completed or with a recorded failure, never
+    with a NaN in the saved states."""
+    s = (_noisy(short_paper, pose_std=[5.0, 5.0, 0.0]).with_value("simulation.duration", 60.0))
+    r = flotilla.simulate(s)
+    assert max(r.metrics["measured_outside_funnel_time"]) > 0.0
+    assert np.all(np.isfinite(r.dataset.position.values))
+    assert r.status == "completed" or r.failure.kind in ("left_funnel", "entered_obstacle")
+
+
+def test_a_sensor_rate_above_the_step_rate_is_refused(short_paper):
+    with pytest.raises(ScenarioError, match="sensors.rate = 200.0: 0 \\(every step\\) or <= "
+                                            "1/simulation.dt = 100 Hz"):
+        short_paper.with_value("sensors.rate", 200.0)

@@ -115,6 +115,11 @@ SMALL_FLEET_OCEAN = (SMALL_FLEET + "\n[current]\nspeed = 0.6\ndirection = 2.0\n"
                      "\n[actuator]\nmax_force = [300.0, 200.0, 40.0]\n")
 
 
+# ... and with navigation noise on the pose and the velocity, sampled at 20 Hz (two steps).
+SMALL_FLEET_SENSORS = (SMALL_FLEET_OCEAN + "\n[sensors]\npose_std = [0.5, 0.4, 0.05]\n"
+                       "velocity_std = [0.05, 0.04, 0.01]\nrate = 50.0\nseed = 11\n")
+
+
 def paper_params():
     p, _ = flotilla.load_scenario("paper").params()
     return p
@@ -321,7 +326,8 @@ def compare_rhs(t, x, p, where, ep=None):
 CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-remedy", SMALL_FLEET, 5, (0.0, 20.0)),
          ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0)),
-         ("small-ocean", SMALL_FLEET_OCEAN, 5, (0.0, 20.0))]
+         ("small-ocean", SMALL_FLEET_OCEAN, 5, (0.0, 20.0)),
+         ("small-sensors", SMALL_FLEET_SENSORS, 5, (0.0, 20.0))]
 
 
 @pytest.fixture(scope="module")
@@ -502,3 +508,17 @@ def test_the_ocean_case_exercises_the_current_and_the_limits(base_params):
         still = twin.plant_f(s["velocity"], p)
         changed += int(np.sum(np.abs(out.f - still) > 1e-6))
     assert clipped > 0 and changed > 0
+
+
+def test_the_sensor_case_feeds_the_noise_to_the_controller_only(base_params):
+    """Same states, with and without the noise: the control differs, the true plant's f and
+    the true tracking error do not (the comparison above would not see noise both sides
+    forgot)."""
+    noisy, clean = base_params["small-sensors"], base_params["small-ocean"]
+    rng = np.random.default_rng(5)
+    x = random_state(noisy, 3.0, rng)
+    _, a = rhs(3.0, x, prepare(noisy))
+    _, b = rhs(3.0, x, prepare(clean))
+    assert np.all(a.control != b.control)
+    np.testing.assert_array_equal(a.f, b.f)
+    np.testing.assert_array_equal(a.tracking_error, b.tracking_error)

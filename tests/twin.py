@@ -119,6 +119,47 @@ def applied_force(mu, p):
     return np.clip(mu, -lim, lim)
 
 
+_MASK = (1 << 64) - 1
+
+
+def _splitmix64(z: int) -> int:
+    """splitmix64's output function on Python integers (Steele, Lea and Flood 2014)."""
+    z = (z + 0x9E3779B97F4A7C15) & _MASK
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return z ^ (z >> 31)
+
+
+def _uniform(seed, agent, sample, comp):
+    z = _splitmix64(seed)
+    z = _splitmix64(z ^ ((agent * 0xD1B54A32D192ED03) & _MASK))
+    z = _splitmix64(z ^ ((sample * 0x8CB92BA72F3D8DD7) & _MASK))
+    z = _splitmix64(z ^ ((comp * 0xABC98388FB8FAC03) & _MASK))
+    return (z >> 11) / 2.0 ** 53
+
+
+def measurement_noise(t_sample, n, p):
+    """(N, 6) noise held from t_sample: [pose (3), velocity (3)] std * N(0, 1) by Box-Muller of
+    keyed uniforms, sample index floor(t rate)."""
+    std = np.concatenate([np.asarray(getattr(p, "pose_std", np.zeros(3)), float),
+                          np.asarray(getattr(p, "velocity_std", np.zeros(3)), float)])
+    k = int(np.floor(t_sample * float(getattr(p, "sensor_rate", 100.0)) + 1e-6))
+    seed = int(getattr(p, "sensor_seed", 0))
+    out = np.zeros((n, 6))
+    for i in range(n):
+        for c in range(6):
+            if std[c] > 0:
+                u1 = _uniform(seed, i, k, 2 * c)
+                u2 = _uniform(seed, i, k, 2 * c + 1)
+                out[i, c] = std[c] * np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(2.0 * np.pi * u2)
+    return out
+
+
+def sensors_on(p) -> bool:
+    return bool(np.any(np.asarray(getattr(p, "pose_std", np.zeros(3))) > 0)
+                or np.any(np.asarray(getattr(p, "velocity_std", np.zeros(3))) > 0))
+
+
 def pose_rate(pose, nu):
     """eta_dot = R(psi) nu, eq. 41."""
     return rotate(pose[:, 2], nu)
@@ -356,10 +397,17 @@ def integral_rates(t, e1, e_f):
 # Closed loop
 # ---------------------------------------------------------------------------
 
-def rhs(t, s, p):
-    """Closed-loop right-hand side: returns (ds, out), see module docstring."""
-    pose, nu = s["pose"], s["velocity"]
+def rhs(t, s, p, t_sample=None):
+    """Closed-loop right-hand side: returns (ds, out), see module docstring. With sensor
+    noise (p.pose_std, p.velocity_std) the controller and the SPEM see the measured pose and
+    velocity, with the noise sample held from ``t_sample`` (the step's start; default t);
+    the measured error is kept 1e-3 of the funnel inside its wall."""
+    pose_true, nu_true = s["pose"], s["velocity"]
     q, pv, psi_d = s["vsp_position"], s["vsp_velocity"], s["psi_d"]
+    pose, nu = pose_true, nu_true  # what the controller sees
+    if sensors_on(p):
+        noise = measurement_noise(t if t_sample is None else t_sample, pose.shape[0], p)
+        pose, nu = pose_true + noise[:, :3], nu_true + noise[:, 3:]
     psi = pose[:, 2]
 
     # formation planning (eqs. 42-47)
@@ -370,7 +418,10 @@ def rhs(t, s, p):
 
     # step 1: funnel, transformed error, virtual control (eqs. 48-49)
     m, m_dot = funnel(t, p)
+    e_true = tracking_error(pose_true, desired_pose)
     e1 = tracking_error(pose, desired_pose)
+    if sensors_on(p):
+        e1 = np.clip(e1, -(1.0 - 1e-3) * m, (1.0 - 1e-3) * m)
     z1 = transformed_error(e1, m)
     h = funnel_gain(e1, m)
     nu_c = virtual_control(psi, eta_d_dot, e1, z1, h, m, m_dot, p)
@@ -386,11 +437,11 @@ def rhs(t, s, p):
 
     # plant (eq. 41) in the current, with the thrusters' limits; SPEM (eq. 53) with the
     # applied force; weights (eq. 54), indexes (sec. 6)
-    f_true = plant_f_in_current(nu, psi, p)
+    f_true = plant_f_in_current(nu_true, pose_true[:, 2], p)
     applied = applied_force(mu, p)
     chi = nu - s["nu_hat"]
     ds = {
-        "pose": pose_rate(pose, nu),
+        "pose": pose_rate(pose_true, nu_true),
         "velocity": velocity_rate(f_true, applied, p),
         "vsp_position": pv.copy(),
         "vsp_velocity": tau,
@@ -399,12 +450,12 @@ def rhs(t, s, p):
         "nu_g": nu_g_dot,
         "nu_hat": spem_rate(f_hat, applied, chi, p),
         "weights": weight_rate(s["weights"], phi, e2, chi, p),
-        "integrals": integral_rates(t, e1, f_true - f_hat),
+        "integrals": integral_rates(t, e_true, f_true - f_hat),
     }
     out = {
         "tau": tau,
         "desired_pose": desired_pose,
-        "tracking_error": e1,
+        "tracking_error": e_true,
         "z1": z1,
         "funnel": m,
         "nu_c": nu_c,
@@ -428,9 +479,9 @@ def _advance(s, ds, h):
 def rk4_step(t, s, dt, p):
     """One classic fourth-order Runge-Kutta step over the state dict."""
     k1, _ = rhs(t, s, p)
-    k2, _ = rhs(t + 0.5 * dt, _advance(s, k1, 0.5 * dt), p)
-    k3, _ = rhs(t + 0.5 * dt, _advance(s, k2, 0.5 * dt), p)
-    k4, _ = rhs(t + dt, _advance(s, k3, dt), p)
+    k2, _ = rhs(t + 0.5 * dt, _advance(s, k1, 0.5 * dt), p, t_sample=t)
+    k3, _ = rhs(t + 0.5 * dt, _advance(s, k2, 0.5 * dt), p, t_sample=t)
+    k4, _ = rhs(t + dt, _advance(s, k3, dt), p, t_sample=t)
     return {k: s[k] + (dt / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
             for k in s}
 

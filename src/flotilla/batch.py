@@ -99,7 +99,7 @@ def monitor_at(M, b):
                    M.last_unsettled[b], M.funnel_margin[b], M.grid_out_time[b],
                    M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b],
                    M.grid_out_late[b], M.saturated_time[b], M.max_applied[b],
-                   M.control_energy[b])
+                   M.control_energy[b], M.measured_outside[b])
 
 
 def _at(stacked: NamedTuple, b: int) -> NamedTuple:
@@ -126,6 +126,7 @@ def copy_sample(rec, b, j, r, i):
     rec.weight_norm[b, j] = r.weight_norm[i]
     rec.integrals[b, j] = r.integrals[i]
     rec.applied_control[b, j] = r.applied_control[i]
+    rec.measured_pose[b, j] = r.measured_pose[i]
 
 
 @njit(cache=True)
@@ -738,7 +739,7 @@ def _batch_metrics(bs: _Batch, scs, pws, seeds, dt, wall, interrupted, version):
 def _empty_record(n: int) -> Record:
     z3 = np.zeros((1, n, 3))
     return Record(np.zeros(1), z3, z3, z3, z3, np.zeros(1), z3, z3, np.zeros((1, n, 2)),
-                  np.zeros((1, n, 2)), z3, z3, z3, np.zeros((1, n)), np.zeros((1, n, 4)), z3)
+                  np.zeros((1, n, 2)), z3, z3, z3, np.zeros((1, n)), np.zeros((1, n, 4)), z3, z3)
 
 
 def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: list[dict],

@@ -80,6 +80,7 @@ COMBINED = {
     "f_estimate": ("f_estimate_linear", "f_estimate_yaw"),
     "prediction_error": ("prediction_error_linear", "prediction_error_yaw_rate"),
     "applied_control": ("applied_control_force", "applied_control_moment"),
+    "measured_pose": ("measured_position", "measured_heading"),
 }
 
 #: Variables of result.nc: name -> (dims after time, UDUNITS unit, long_name, description).
@@ -107,6 +108,10 @@ VARIABLES = {
                               "(= control_force without [actuator] limits)"),
     "applied_control_moment": (("agent",), "N m", "applied yaw moment",
                                "N of tau = sat(mu) (= control_moment without limits)"),
+    "measured_position": (("agent", "xy"), "m", "measured position",
+                          "[x, y] of eta_m = eta + noise, what the controller sees (= position "
+                          "without [sensors])"),
+    "measured_heading": (("agent",), "rad", "measured heading", "psi of eta_m"),
     "virtual_control_linear": (("agent", "uv"), "m s-1", "virtual control velocity",
                                "[u, v] of nu_c (eq. 49)"),
     "virtual_control_yaw_rate": (("agent",), "rad s-1", "virtual control yaw rate",
@@ -231,6 +236,9 @@ def upgrade(ds: xr.Dataset) -> xr.Dataset:
     if "applied_control_force" not in out and "control_force" in out:  # no limits before
         out["applied_control_force"] = out["control_force"]
         out["applied_control_moment"] = out["control_moment"]
+    if "measured_position" not in out and "position" in out:  # nor sensors
+        out["measured_position"] = out["position"]
+        out["measured_heading"] = out["heading"]
     for name in VARIABLES:
         if name in out.data_vars:
             out[name].attrs = variable_attrs(name)

@@ -60,6 +60,12 @@ class Params(NamedTuple):
     current: np.ndarray = np.zeros(2)
     #: (3,) thrust limits [X, Y, N], N, N, N m; inf: none (vehicles.actuators)
     max_force: np.ndarray = np.full(3, np.inf)
+    #: (3,) std of the pose measurement noise, m, m, rad; 0: exact (vehicles.sensors)
+    pose_std: np.ndarray = np.zeros(3)
+    #: (3,) std of the velocity measurement noise, m/s, m/s, rad/s
+    velocity_std: np.ndarray = np.zeros(3)
+    sensor_rate: float = 100.0  #: noise samples per second (the scenario's rate, or 1/dt)
+    sensor_seed: int = 0  #: key of the counter-based noise
 
 
 class Watch(NamedTuple):

@@ -192,6 +192,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "+-max_force (inf: no limit, the paper)", length=3, lo=0.0,
                          inf_ok=True),
     },
+    "sensors": {
+        "pose_std": Key("vec", [0.0, 0.0, 0.0], "m, m, rad",
+                        "std of the white noise on the measured pose [x, y, psi] (0: exact)",
+                        length=3, lo=0.0, hi=100.0),
+        "velocity_std": Key("vec", [0.0, 0.0, 0.0], "m/s, m/s, rad/s",
+                            "std of the white noise on the measured velocity [u, v, r]",
+                            length=3, lo=0.0, hi=10.0),
+        "rate": _f(0.0, "Hz", "noise samples per second, held in between (0: every step)",
+                   lo=0.0, hi=1e6),
+        "seed": Key("int", 0, "", "key of the noise (a counter-based stream)", lo=0,
+                    hi=2**63 - 1),
+    },
     "rbf": {
         "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
                      length=3, lo=1, hi=64),
@@ -364,7 +376,11 @@ class Scenario:
             composite=1.0, rbf_centres=centres, rbf_width=rbf["width"],
             current=v["current"]["speed"] * np.array([math.cos(v["current"]["direction"]),
                                                       math.sin(v["current"]["direction"])]),
-            max_force=np.array(v["actuator"]["max_force"], float))
+            max_force=np.array(v["actuator"]["max_force"], float),
+            pose_std=np.array(v["sensors"]["pose_std"], float),
+            velocity_std=np.array(v["sensors"]["velocity_std"], float),
+            sensor_rate=float(v["sensors"]["rate"] or 1.0 / v["simulation"]["dt"]),
+            sensor_seed=int(v["sensors"]["seed"]))
         sim = v["simulation"]
         w = Watch(sim["stall_speed"], sim["stall_time"], sim["stall_ends_run"], sim["transient"],
                   sim["settle_band"], centres.min(axis=0), centres.max(axis=0))
@@ -519,6 +535,9 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
                 f"at most {MAX_STEPS:g} steps of dt = {sim['dt']:g} s")
     if sim["save_interval"] < sim["dt"]:
         ck.fail("simulation.save_interval", sim["save_interval"], f">= simulation.dt = {sim['dt']:g}")
+    if v["sensors"]["rate"] * sim["dt"] > 1.0 + 1e-9:
+        ck.fail("sensors.rate", v["sensors"]["rate"],
+                f"0 (every step) or <= 1/simulation.dt = {1.0 / sim['dt']:g} Hz")
     if 0 < sim["checkpoint_interval"] < sim["dt"]:
         ck.fail("simulation.checkpoint_interval", sim["checkpoint_interval"],
                 f"0 (no checkpoints) or >= simulation.dt = {sim['dt']:g}")

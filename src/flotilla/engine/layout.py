@@ -184,6 +184,7 @@ class Monitor(NamedTuple):
     saturated_time: np.ndarray  #: (N,) time with some axis of the applied force at its limit, s
     max_applied: np.ndarray  #: (N, 3) max |tau| (applied force)
     control_energy: np.ndarray  #: (N,) sum over steps of |tau . nu| dt, J
+    measured_outside: np.ndarray  #: (N,) time the measured error was at the funnel wall, s
 
 
 def new_monitor(n: int, k: int) -> Monitor:
@@ -191,7 +192,7 @@ def new_monitor(n: int, k: int) -> Monitor:
         np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
         np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
         np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
-        np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n))
+        np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n))
 
 
 class Record(NamedTuple):
@@ -213,6 +214,7 @@ class Record(NamedTuple):
     weight_norm: np.ndarray
     integrals: np.ndarray
     applied_control: np.ndarray  #: tau = sat(mu), the force the thrusters apply
+    measured_pose: np.ndarray  #: eta_m, the pose the controller sees (vehicles.sensors)
 
 
 @jit
@@ -221,7 +223,7 @@ def new_record(n_save, n):
     return Record(np.zeros(n_save), z3.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(n_save),
                   z3.copy(), z3.copy(), np.zeros((n_save, n, 2)), np.zeros((n_save, n, 2)),
                   z3.copy(), z3.copy(), z3.copy(), np.zeros((n_save, n)), np.zeros((n_save, n, 4)),
-                  z3.copy())
+                  z3.copy(), z3.copy())
 
 
 @jit
@@ -231,7 +233,7 @@ def truncate(rec, j):
                   rec.tracking_error[:j], rec.funnel[:j], rec.control[:j], rec.virtual_control[:j],
                   rec.vsp_position[:j], rec.vsp_velocity[:j], rec.f[:j], rec.f_estimate[:j],
                   rec.prediction_error[:j], rec.weight_norm[:j], rec.integrals[:j],
-                  rec.applied_control[:j])
+                  rec.applied_control[:j], rec.measured_pose[:j])
 
 
 def concat_records(records: list) -> Record:
@@ -292,6 +294,11 @@ class EngineParams(NamedTuple):
     use_current: bool  #: the current is not zero
     max_force: np.ndarray  #: (3,) thrust limits, N, N, N m (vehicles.actuators)
     use_limits: bool  #: some limit is finite
+    pose_std: np.ndarray  #: (3,) measurement noise (vehicles.sensors)
+    velocity_std: np.ndarray  #: (3,)
+    sensor_rate: float  #: noise samples per second
+    sensor_seed: int
+    use_sensors: bool  #: some std is not zero
 
 
 def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
@@ -319,7 +326,9 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
         float(p.kc3 * p.lx ** p.kr), float(p.composite * p.lx), float(p.lam), float(p.k4),
         float(p.rbf_width), f64(p.rbf_centres), axes is not None, f64(au), f64(av), f64(ar),
         bool(n >= cell_min), f64(p.current), bool(np.any(np.asarray(p.current) != 0.0)),
-        f64(p.max_force), bool(np.any(np.isfinite(p.max_force))))
+        f64(p.max_force), bool(np.any(np.isfinite(p.max_force))), f64(p.pose_std),
+        f64(p.velocity_std), float(p.sensor_rate), int(p.sensor_seed),
+        bool(np.any(np.asarray(p.pose_std) > 0) or np.any(np.asarray(p.velocity_std) > 0)))
 
 
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",

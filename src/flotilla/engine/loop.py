@@ -55,6 +55,7 @@ def store(rec, j, t, x, ep, ws):
             rec.control[j, i, a] = control_input(ep.mass, ws.acc, a, i)
             rec.applied_control[j, i, a] = control_input(
                 ep.mass, ws.acc_app if ep.use_limits else ws.acc, a, i)
+            rec.measured_pose[j, i, a] = ws.pose_m[a, i] if ep.use_sensors else s.pose[i, a]
             rec.f[j, i, a] = ws.f[a, i]
             rec.f_estimate[j, i, a] = ws.f_hat[a, i]
             rec.prediction_error[j, i, a] = ws.chi[a, i]

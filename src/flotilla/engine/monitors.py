@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.backstepping import control_input
+from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells
 from ..vmath import jit
@@ -191,6 +192,18 @@ def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
 
 
 @jit
+def sensor_monitors(dt, e_raw, m, mon):
+    """Time each agent's measured error was at the funnel wall (kept inside it for the
+    controller: vehicles.sensors.keep_inside)."""
+    lim = (1.0 - MEASURED_MARGIN) * m
+    for i in range(e_raw.shape[1]):
+        for a in range(3):
+            if abs(e_raw[a, i]) > lim:
+                mon.measured_outside[i] += dt
+                break
+
+
+@jit
 def check(t, x, dt, ep, w, mon, ws):
     """The checks and monitor updates for a finite state x at t, from the signals the step
     left in ws. Returns (code, agent, axis, active)."""
@@ -206,6 +219,8 @@ def check(t, x, dt, ep, w, mon, ws):
     stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, VSP_PSI], w, mon)
     actuator_monitors(dt, s, ws.acc_app if ep.use_limits else ws.acc, ep.mass, ep.max_force,
                       mon)
+    if ep.use_sensors:
+        sensor_monitors(dt, ws.e_raw, m, mon)
     if stalled >= 0 and w.stall_ends_run:
         return VSP_STALLED, stalled, -1, active
     return OK, -1, -1, active

@@ -37,6 +37,7 @@ from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..ocean.current import add_frame_rotation, body_current, relative_velocity
 from ..vehicles.actuators import saturate
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
+from ..vehicles.sensors import keep_inside, measure, measurement_noise
 from ..vmath import cos_sin, jit, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, VSP_P, VSP_PSI, VSP_Q,
                      empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
@@ -79,6 +80,13 @@ class Work(NamedTuple):
     acc_app: np.ndarray  #: (3, N) M^-1 tau, the applied force (= acc without limits)
     nu_cur: np.ndarray  #: (3, N) the current in the body frame
     nu_r: np.ndarray  #: (3, N) the velocity through the water
+    noise: np.ndarray  #: (6, N) measurement noise held over the step (vehicles.sensors)
+    pose_m: np.ndarray  #: (3, N) measured pose
+    nu_m: np.ndarray  #: (3, N) measured velocity
+    cos_m: np.ndarray  #: (N,) cos of the measured heading
+    sin_m: np.ndarray  #: (N,)
+    e_raw: np.ndarray  #: (3, N) measured error eta_m - eta_d
+    e_m: np.ndarray  #: (3, N) the same kept inside the funnel: what the controller uses
 
 
 @jit
@@ -96,7 +104,8 @@ def new_work(ep, dt):
                 np.zeros(ep.axis_v.shape[0] * ep.axis_r.shape[0]), np.zeros((4, 3, n)),
                 new_cells(n),
                 weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak),
-                z3.copy(), z3.copy(), z3.copy())
+                z3.copy(), z3.copy(), z3.copy(), np.zeros((6, n)), z3.copy(), z3.copy(),
+                np.zeros(n), np.zeros(n), z3.copy(), z3.copy())
 
 
 @jit_stage
@@ -147,25 +156,22 @@ def index_rates(t, e, f, f_hat, out):
 
 
 @jit_stage
-def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
-    """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
-    (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
-    Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws."""
-    pose = y[POSE:POSE + 3]
+def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_in):
+    """kk[s] from the stage values y, given what the controller sees: the velocity nu_in, the
+    heading's cos_in and sin_in and the tracking error e_in (the true ones, or the measured
+    ones with [sensors]). The plant (eq. 41) moves with the true state of y and the applied
+    force; ws.e (the true error) feeds the performance indexes."""
     nu = y[NU:NU + 3]
     k = ws.kk[s]
-    v = ws.vs[s]
-    cos_sin(pose[2], ws.cos, ws.sin)
-    tracking_error(pose, v[VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
-    transformed_error(ws.e, m, ws.z, ws.h_inv)  # eqs. 22, 48
-    virtual_control(ws.cos, ws.sin, ws.dv[s, VSP_Q:VSP_Q + 3], ws.e, ws.z, ws.h_inv, m, m_dot,
+    transformed_error(e_in, m, ws.z, ws.h_inv)  # eqs. 22, 48
+    virtual_control(cos_in, sin_in, ws.dv[s, VSP_Q:VSP_Q + 3], e_in, ws.z, ws.h_inv, m, m_dot,
                     ep.k1, ep.kc1, ep.kr, ws.nu_c)  # eq. 49, eta_d_dot = [p, psi_d_dot]
     nu_f = k[NU_E:NU_E + 3]  # nu_e_dot = nu_f
     levant(y[NU_E:NU_E + 3], y[NU_G:NU_G + 3], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f,
            k[NU_G:NU_G + 3])  # eq. 51
-    stage_features(s, nu, ep, ws)  # eq. 7
+    stage_features(s, nu_in, ep, ws)  # eq. 7
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
-    control_law(nu, ws.nu_c, ws.f_hat, nu_f, ws.cos, ws.sin, ws.z, ws.h_inv, ep.k2, ep.kc2,
+    control_law(nu_in, ws.nu_c, ws.f_hat, nu_f, cos_in, sin_in, ws.z, ws.h_inv, ep.k2, ep.kc2,
                 ep.kr, ws.e2, ws.acc)  # eq. 50
     acc = ws.acc
     if ep.use_limits:  # the thrusters apply sat(mu) (vehicles.actuators)
@@ -180,10 +186,37 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     else:
         uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
     dynamics(ws.f, acc, k[NU:NU + 3])  # eq. 41
-    prediction_error(nu, y[NU_HAT:NU_HAT + 3], ws.chi)  # eq. 52
+    prediction_error(nu_in, y[NU_HAT:NU_HAT + 3], ws.chi)  # eq. 52
     spem(ws.f_hat, acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
     learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
     index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
+
+
+#: The same body compiled as a called function, not inlined, for the measured inputs of
+#: [sensors]: a second inlined copy in vehicle_stage would slow every run.
+measured_stage_body = jit(stage_body.py_func)
+
+
+@jit_stage
+def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
+    """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
+    (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
+    Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws. With [sensors]
+    the controller and the SPEM see the measured pose and velocity (ws.noise, held over the
+    step; vehicles.sensors), the plant the true ones, and ws.e stays the true error."""
+    pose = y[POSE:POSE + 3]
+    v = ws.vs[s]
+    cos_sin(pose[2], ws.cos, ws.sin)
+    tracking_error(pose, v[VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
+    if ep.use_sensors:
+        measure(pose, y[NU:NU + 3], ws.noise, ws.pose_m, ws.nu_m)
+        cos_sin(ws.pose_m[2], ws.cos_m, ws.sin_m)
+        tracking_error(ws.pose_m, v[VSP_Q:VSP_Q + 3], ws.e_raw)
+        keep_inside(ws.e_raw, m, ws.e_m)
+        measured_stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, ws.nu_m, ws.cos_m,
+                            ws.sin_m, ws.e_m)
+    else:
+        stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, y[NU:NU + 3], ws.cos, ws.sin, ws.e)
 
 
 @jit
@@ -198,6 +231,9 @@ def evaluate(t, x, ep, ws):
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    if ep.use_sensors:  # the noise sample held from t on (vehicles.sensors)
+        measurement_noise(t, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
+                          ws.noise)
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
 
@@ -228,6 +264,9 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     vsp_stage(first, t_new, ep, ws)
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+    if ep.use_sensors:  # the noise sample held from t_new on
+        measurement_noise(t_new, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
+                          ws.noise)
     vehicle_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
 
 

@@ -3,6 +3,7 @@ in the file of a single run (streamed and in memory), of a batch, nor in a file 
 format 2 read and upgraded by flotilla.load; every variable has one UDUNITS unit."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import flotilla
 from flotilla.dataset import COMBINED, VARIABLES, stacked
 
 checker = pytest.importorskip("compliance_checker.runner")  # in the test extra
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def cf_report(path, tmp_path) -> dict:
@@ -40,10 +42,19 @@ def files(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["streamed", "memory", "batch"])
-def test_result_files_pass_the_cf_checker(files, tmp_path, name):
+def test_result_files_pass_the_cf_checker(files, tmp_path, name, capfd):
     report = cf_report(files / name / "result.nc", tmp_path)
     assert errors(report) == [], errors(report)
     assert report["scored_points"] > 0
+    # a check that crashed (on string coordinates, say) reports nothing: none may crash
+    err = capfd.readouterr().err
+    assert "exceptions occurred" not in err, err[-2000:]
+
+
+def test_the_component_labels_come_back(files):
+    ds = flotilla.load(files / "memory")
+    assert list(ds.xy.values) == ["x", "y"] and list(ds.uv.values) == ["u", "v"]
+    float(ds.position.sel(agent=1, xy="x").isel(time=0))
 
 
 def test_every_variable_has_one_udunits_unit():
@@ -88,3 +99,29 @@ def test_a_format_2_file_is_read_in_the_current_layout(files, tmp_path):
         np.testing.assert_array_equal(got[one].values, new[one].values)
         assert got[two].attrs["units"] == VARIABLES[two][1]
     assert "pose" not in got.data_vars and "axis" not in got.dims
+
+
+@pytest.mark.parametrize("name", ["run", "batch", "lean"])
+def test_files_written_by_format_2_load_in_the_current_layout(name):
+    """tests/data/format2/*.nc were written by flotilla 0.2 before the CF layout (commit
+    861f38b: a 1 s paper run saved every 0.5 s, a batch of seeds 0 and 1, and the same batch
+    with record=False). flotilla.load gives every one in the current layout: no mixed
+    variable, no axis dimension, the split ones with the numbers of the old arrays."""
+    import xarray as xr
+
+    from flotilla.dataset import RESULT_FORMAT
+
+    path = ROOT / "tests" / "data" / "format2" / f"{name}.nc"
+    with xr.open_dataset(path, decode_times=False) as raw:
+        raw = raw.load()
+    ds = flotilla.load(path)
+    assert ds.attrs["result_format"] == RESULT_FORMAT and ds.attrs["result_format_read"] == 2
+    assert "axis" not in ds.dims
+    assert not set(COMBINED) & set(ds.data_vars) and "initial_pose" not in ds.data_vars
+    np.testing.assert_array_equal(ds.initial_position.values if name != "run" else
+                                  ds.position.values,
+                                  raw["initial_pose" if name != "run" else "pose"].values[..., :2])
+    if name != "lean":
+        np.testing.assert_array_equal(ds.heading.values, raw["pose"].values[..., 2])
+        np.testing.assert_array_equal(ds.control_moment.values, raw["control"].values[..., 2])
+        assert ds.position.attrs["units"] == "m"

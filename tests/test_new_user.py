@@ -47,18 +47,19 @@ def test_batch_warnings_are_grouped_by_kind(tmp_path, capsys):
             str(tmp_path / "b")]
     from flotilla import cli
 
-    metrics = [{"warnings": ["velocities left the RBF grid for up to 1.50 s after the "
-                             "transient (t >= 10 s; agent 3); f is not learnt there",
-                             "VSP of agent 2 stalled from t = 5.00 s"]},
-               {"warnings": ["velocities left the RBF grid for up to 2.25 s after the "
-                             "transient (t >= 10 s; agent 7); f is not learnt there"]},
-               {"warnings": []}]
+    metrics = [{"seed": 4, "warnings": ["velocities left the RBF grid for up to 1.50 s after "
+                                        "the transient (t >= 10 s; agent 3); f is not learnt "
+                                        "there", "VSP of agent 2 stalled from t = 5.00 s"]},
+               {"seed": 9, "warnings": ["velocities left the RBF grid for up to 2.25 s after "
+                                        "the transient (t >= 10 s; agent 7); f is not learnt "
+                                        "there"]},
+               {"seed": 11, "warnings": []}]
     cli._batch_warnings("paper x3", metrics, tmp_path / "b")
     err = capsys.readouterr().err.splitlines()
     assert err == [
-        f"warning: paper x3: 2 of 3 runs: velocities left the RBF grid for up to # s after "
-        f"the transient (scenarios 0, 1; see {tmp_path / 'b' / 'metrics.json'})",
-        f"warning: paper x3: 1 of 3 runs: VSP of agent # stalled from t = # s (scenarios 0; "
+        f"warning: paper x3: 2 of 3 runs: velocities left the RBF grid for up to 1.5-2.25 s "
+        f"after the transient (seeds 4, 9; see {tmp_path / 'b' / 'metrics.json'})",
+        f"warning: paper x3: 1 of 3 runs: VSP of agent 2 stalled from t = N s (seeds 4; "
         f"see {tmp_path / 'b' / 'metrics.json'})"]
     assert main(argv) == 0  # and a real batch of the quiet paper scenario prints none
     assert "warning" not in capsys.readouterr().err
@@ -118,11 +119,12 @@ def test_results_carry_their_format(short_result, tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["result_format"] == RESULT_FORMAT
     import netCDF4
 
-    with netCDF4.Dataset(tmp_path / "result.nc", "a") as nc:  # as flotilla 0.1 wrote it
+    with netCDF4.Dataset(tmp_path / "result.nc", "a") as nc:  # no attribute: read as format 1
         nc.delncattr("result_format")
     old = flotilla.load(tmp_path)
-    assert "result_format" not in old.attrs
+    assert old.attrs["result_format_read"] == 1 and old.attrs["result_format"] == RESULT_FORMAT
     np.testing.assert_array_equal(old.position.values, short_result.dataset.position.values)
+    # (files really written by format 2: tests/test_cf.py, tests/data/format2/)
     with netCDF4.Dataset(tmp_path / "result.nc", "a") as nc:  # from a future flotilla
         nc.setncattr("result_format", RESULT_FORMAT + 1)
     with pytest.raises(ResultError, match=f"result_format {RESULT_FORMAT + 1} .*reads formats "

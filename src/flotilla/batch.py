@@ -13,7 +13,7 @@ speed). So a scenario of a batch follows
 exactly the arithmetic of the same scenario run alone (the tests check bit-identity), each
 scenario carries its own failure status, and one that fails only stops itself.
 
-Memory: a full record costs about 36 float64 per agent and saved sample (14 MB for one 500 s
+Memory: a full record costs about 42 float64 per agent and saved sample (17 MB for one 500 s
 paper run saved every 0.1 s, 0.9 GB for 64). ``save_interval`` thins the record and
 ``record=False`` keeps only the metrics (and the initial poses).
 
@@ -299,9 +299,9 @@ class BatchResult:
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        from .dataset import encoding
+        from .dataset import encoding, for_file
 
-        _atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
+        _atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
             path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         content = self.to_json()
         unfinished = any(m["status"] == "interrupted" for m in self.metrics)
@@ -746,7 +746,8 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
                      inis: list[dict], save_every: int, dt: float, version: str) -> xr.Dataset:
     """Labelled Dataset of a batch: the variables of a single result.nc with a leading
     ``scenario`` dimension on a common ``time`` grid (NaN after a scenario's failure), plus
-    per-scenario ``seed``, ``status``, ``method``, failure fields, ``initial_pose`` and
+    per-scenario ``seed``, ``status``, ``method``, failure fields, ``initial_position``,
+    ``initial_heading`` and
     ``scenario_data`` (the scenario as given, JSON)."""
     from .dataset import VARIABLES, coordinates, record_values, variable_attrs
 

@@ -49,9 +49,9 @@ def _claim(folders: list[Path], force: bool) -> None:
                 (d / name).unlink()
 
 
-#: float64 numbers a saved sample holds per agent (the Record: 9 three-axis variables, the VSP
-#: position and velocity, the weight norm and the four running integrals).
-SAMPLE_FLOATS_PER_AGENT = 36
+#: float64 numbers a saved sample holds per agent (the Record: 11 three-component variables,
+#: the VSP position and velocity, the weight norm and the four running integrals).
+SAMPLE_FLOATS_PER_AGENT = 42
 #: Bytes of a result.nc beyond its samples (header, attributes, the HDF5 chunk index),
 #: measured at 84-139 KiB for 2-2,000 s paper runs.
 RESULT_OVERHEAD_BYTES = 100 * 1024
@@ -342,16 +342,22 @@ def _run_seeds(args, scenario, method, resume: Path | None = None) -> int:
 
 def _batch_warnings(label: str, metrics: list[dict], out: Path) -> None:
     """One stderr line per kind of warning of a batch, with how many runs have it."""
+    import re
+
     from .metrics import warning_kind
 
-    kinds: dict[str, list[int]] = {}
-    for b, m in enumerate(metrics):
-        for kind in dict.fromkeys(warning_kind(w) for w in m["warnings"]):
-            kinds.setdefault(kind, []).append(b)
-    for kind, runs in kinds.items():
-        shown = ", ".join(str(b) for b in runs[:8]) + (", ..." if len(runs) > 8 else "")
-        print(f"warning: {label}: {len(runs)} of {len(metrics)} runs: {kind} (scenarios "
-              f"{shown}; see {out / 'metrics.json'})", file=sys.stderr)
+    kinds: dict[str, list] = {}
+    for m in metrics:
+        for w in dict.fromkeys(m["warnings"]):
+            kinds.setdefault(warning_kind(w), []).append((m.get("seed", -1), w))
+    for kind, hits in kinds.items():
+        first = [float(re.findall(r"[-+]?\d+(?:\.\d+)?", w)[0]) for _, w in hits]
+        seeds = [s for s, _ in hits]
+        shown = ", ".join(str(s) for s in seeds[:8]) + (", ..." if len(seeds) > 8 else "")
+        text = kind.replace("#", f"{min(first):g}-{max(first):g}" if min(first) != max(first)
+                            else f"{first[0]:g}", 1).replace("#", "N")
+        print(f"warning: {label}: {len(hits)} of {len(metrics)} runs: {text} (seeds {shown}; "
+              f"see {out / 'metrics.json'})", file=sys.stderr)
 
 
 def _apply_threads(args) -> None:
@@ -382,7 +388,7 @@ def _refuse_existing(files: list[Path], force: bool) -> None:
     (exit 2, one line) unless ``--force``."""
     found = [str(f) for f in files if f.exists()]
     if found and not force:
-        raise OutputExists(f"--out {found[0]}: exists; pass --force to overwrite it"
+        raise OutputExists(f"{found[0]}: exists; pass --force to overwrite it"
                            + (f" ({len(found)} files would be)" if len(found) > 1 else "")
                            + ", or choose another name")
 
@@ -413,11 +419,16 @@ def cmd_paper(args) -> int:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            raise ArgumentError("--no-figures", False, "given, or matplotlib installed: the "
-                                "figures need it (a dependency of flotilla, missing here: "
-                                "pip install matplotlib)") from None
+            raise ArgumentError("matplotlib", None, "installed (a dependency of flotilla, "
+                                "missing here: pip install matplotlib), or pass --no-figures "
+                                "to run without the figures") from None
     out = Path(args.out)
     _claim([out / method for method in METHODS], args.force)
+    from .plotting import FIGURES
+
+    _refuse_existing([out / "report.md"] + ([] if args.no_figures else [
+        out / "figures" / f"fig{n:02d}.{fmt}" for n in FIGURES for fmt in ("png", "pdf")]),
+        args.force)
     _check_room(out, scenario, len(METHODS), args.quiet)
     results = {}
     datasets = {}
@@ -507,6 +518,12 @@ def _load_runs(path: Path) -> dict:
             raise ResultError(f, f"not a readable result file ({exc})") from None
         for w in caught:
             print(f"warning: {w.message}", file=sys.stderr)
+        if "scenario" in ds.dims:
+            raise ResultError(f, "a batch (flotilla run --seeds) result: the figures are of one "
+                              "run; in Python, flotilla.batch results give one with "
+                              "BatchResult.result(b), or rerun one seed with flotilla run")
+        if "position" not in ds.data_vars:
+            raise ResultError(f, "holds no time series (a --metrics-only batch?)")
         name = f.parent.name if f.suffix == ".nc" else f.name
         runs[str(ds.attrs.get("method", name))] = ds
     return runs

@@ -47,7 +47,7 @@ class Result:
         through a temporary file and a rename, so a crash never leaves a truncated file."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "result.nc", lambda path: self.dataset.to_netcdf(
+        atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
             path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         text = json.dumps(self.metrics, indent=2, allow_nan=False)
         atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
@@ -202,6 +202,34 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
     return xr.Dataset(data, coords=coordinates(rec.time, scenario.n_agents), attrs=attrs)
 
 
+#: The component dimensions and their labels. In memory (and from ``flotilla.load``) they
+#: are string coordinates (``ds.position.sel(xy="x")``); in the file they are int32
+#: coordinate variables 0, 1 with ``flag_values`` / ``flag_meanings``, since CF wants
+#: coordinate variables numeric.
+LABELS = {"xy": ["x", "y"], "uv": ["u", "v"]}
+
+
+def for_file(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` with the string component coordinates written as CF flag coordinates."""
+    coords = {}
+    for dim, labels in LABELS.items():
+        if dim in ds.coords:
+            codes = np.arange(len(labels), dtype=np.int32)
+            coords[dim] = (dim, codes, {"long_name": ds[dim].attrs.get("long_name", dim),
+                                        "flag_values": codes,
+                                        "flag_meanings": " ".join(labels)})
+    return ds.assign_coords(coords) if coords else ds
+
+
+def from_file(ds: xr.Dataset) -> xr.Dataset:
+    """The string component coordinates back from their CF flag form."""
+    coords = {dim: (dim, labels, {k: v for k, v in ds[dim].attrs.items()
+                                  if k not in ("flag_values", "flag_meanings")})
+              for dim, labels in LABELS.items()
+              if dim in ds.coords and ds[dim].dtype.kind in "iu"}
+    return ds.assign_coords(coords) if coords else ds
+
+
 def encoding(ds: xr.Dataset) -> dict:
     """NetCDF encoding of a result: no fill value on the coordinates (CF 2.5.1)."""
     return {name: {"_FillValue": None} for name in ds.coords if ds[name].dtype.kind == "f"}
@@ -220,9 +248,18 @@ def stacked(ds: xr.Dataset, name: str) -> xr.DataArray:
 def upgrade(ds: xr.Dataset) -> xr.Dataset:
     """A dataset of result format 1 or 2 in the layout of RESULT_FORMAT (format 3: the split
     variables; the old ones dropped); a dataset already in it is returned as is."""
-    if int(ds.attrs.get("result_format", 1)) >= 3 or "pose" not in ds.data_vars:
+    if int(ds.attrs.get("result_format", 1)) >= 3:
         return ds
     out = ds.copy()
+    if "initial_pose" in out.data_vars:  # a batch's initial poses [x, y, psi]
+        old = out["initial_pose"]
+        out["initial_position"] = (old.isel(axis=[0, 1]).rename({"axis": "xy"})
+                                   .drop_vars("axis", errors="ignore")
+                                   .assign_coords(xy=["x", "y"]))
+        out["initial_position"].attrs = {"units": "m", "long_name": "initial AUV position"}
+        out["initial_heading"] = old.isel(axis=2).drop_vars("axis", errors="ignore")
+        out["initial_heading"].attrs = {"units": "rad", "long_name": "initial AUV heading"}
+        out = out.drop_vars("initial_pose")
     for whole, (two, one) in COMBINED.items():
         if whole not in out.data_vars:
             continue
@@ -239,6 +276,8 @@ def upgrade(ds: xr.Dataset) -> xr.Dataset:
     if "measured_position" not in out and "position" in out:  # nor sensors
         out["measured_position"] = out["position"]
         out["measured_heading"] = out["heading"]
+    if "uv" not in out.coords and any("uv" in out[v].dims for v in out.data_vars):
+        out = out.assign_coords(uv=["u", "v"])
     for name in VARIABLES:
         if name in out.data_vars:
             out[name].attrs = variable_attrs(name)
@@ -260,7 +299,7 @@ def scenario_attrs(scenario: Scenario) -> dict:
     }
 
 
-__all__ = ["Result", "RESULT_FORMAT", "COMBINED", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
+__all__ = ["Result", "RESULT_FORMAT", "COMBINED", "LABELS", "for_file", "from_file", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
            "coordinates", "encoding", "record_values", "stacked", "to_dataset", "upgrade",
            "scenario_attrs"]
 

@@ -11,7 +11,7 @@ from typing import Callable
 
 import xarray as xr
 
-from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_format,
+from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_format, from_file,
                       scenario_attrs, to_dataset, upgrade)
 from .engine.loop import initial_state, integrate
 from .faults import describe
@@ -165,6 +165,7 @@ def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, s
     if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
         with ds:
             ds = ds.load()
+    ds = from_file(ds)
     return Result(ds, metrics, raw.failure)
 
 
@@ -205,10 +206,18 @@ def load(path: str | Path) -> xr.Dataset:
                 return load_unfinished_batch(path)
             return load_unfinished(path)
         _warn_if_unfinished(path)
+        if not (path / "result.nc").exists():
+            from .errors import ResultError
+            from .params import METHODS
+
+            subs = [m for m in METHODS if (path / m / "result.nc").exists()]
+            raise ResultError(path, (f"a flotilla paper folder: load {path / subs[0]} (or "
+                                     f"{', '.join(subs[1:])})") if subs else
+                              "no result.nc here (expected the folder of a flotilla run)")
         path = path / "result.nc"
     with xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         check_format(ds.attrs, path)
-        return upgrade(ds.load())
+        return upgrade(from_file(ds.load()))
 
 
 __all__ = ["Result", "simulate", "resume", "load", "to_dataset", "scenario_attrs", "VARIABLES",

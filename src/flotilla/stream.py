@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import VARIABLES, encoding, record_values, to_dataset
+from .dataset import VARIABLES, encoding, for_file, record_values, to_dataset
 from .engine.layout import Monitor, Record
 from .engine.loop import Snapshot
 from .errors import CheckpointError, IncompleteRunWarning, ResultError
@@ -414,7 +414,7 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
         with np.load(part) as z:
             total += z["time"].shape[0]
     first = _read_part(parts[0])
-    ds = to_dataset(first, scenario, metrics, metrics["flotilla_version"])
+    ds = for_file(to_dataset(first, scenario, metrics, metrics["flotilla_version"]))
     # Chunks of up to CHUNK_SAMPLES samples along time: the library's default for an
     # unlimited dimension makes small chunks, whose index costs more than the data in a
     # short run.

@@ -158,6 +158,12 @@ def _agreement(metrics, start):
     return _row(report.comparison_rows(metrics, {}), start).agreement
 
 
+def test_two_hull_radii_apart_agrees():
+    metrics = _crafted()
+    metrics["CNL-FC"]["min_inter_agent_distance"] = 2.01
+    assert _agreement(metrics, "min distance between AUVs") == "agrees"
+
+
 def test_numbers_at_the_paper_values_all_agree():
     rows = report.comparison_rows(_crafted(), {})
     assert len(rows) == 19
@@ -171,6 +177,8 @@ def test_numbers_at_the_paper_values_all_agree():
     ("settling_time", [312.8] * N, "CNL-FC e_11 convergence"),  # the 1.2 / 312.8
     ("settling_time", [None] * N, "CNL-FC e_11 convergence"),  # never held
     ("min_inter_agent_distance", 0.0, "min distance between AUVs"),
+    ("min_inter_agent_distance", 0.35, "min distance between AUVs"),  # the bundled run's
+    ("min_inter_agent_distance", 1.99, "min distance between AUVs"),  # hulls of 1 m touch
     ("tracking_iae_mean", 2.5, "ordering of mean tracking"),  # CNL < CNL-FC
     ("obstacle_windows", [[87.0, 149.0], [225.0, 357.0]], "avoidance windows"),
     ("obstacle_windows", [[70.0, 170.0]], "avoidance windows"),  # one window, the paper two

@@ -78,7 +78,8 @@ CRITERIA = (
     ("convergence time", f"every |e_11| component inside the settling band from at most "
      f"{100 * TIME_TOLERANCE:g} % after the paper's time to the end of the run (every step)",
      "the paper's ~4 s is approximate; 'converge' means staying near zero"),
-    ("qualitative claim", "holds as stated (an ordering, 'smaller' on every axis, > 0)",
+    ("qualitative claim", "holds as stated (an ordering, 'smaller' on every axis; 'never "
+     "collide': AUV centres more than 2 x HULL_RADIUS = 2 m apart)",
      "a claim has no size to be near"),
 )
 
@@ -270,22 +271,32 @@ def _min_pair_after(ds, t_from: float) -> float | None:
     return float(nearest_neighbours(variable(ds, "pose").values[keep, :, :2])[0].min())
 
 
+#: The hull radius the "never collide" row assumes (m): the paper gives no vehicle size; a
+#: 215 kg torpedo AUV is about 2 m long, so two hulls touch when their centres are 2 m apart.
+HULL_RADIUS = 1.0
+
+
 def _inter_agent_rows(m: dict, ds, main: str) -> list[Row]:
-    """Row of the minimum distance between AUVs ("never collide", Fig. 4), if it was recorded."""
+    """Row of the minimum distance between AUVs ("never collide", Fig. 4), if it was recorded:
+    it agrees when the centres stay more than two hull radii (HULL_RADIUS) apart."""
     pair = m["min_inter_agent_distance"]
     if pair is None:
         return []
     t_pair = m["min_inter_agent_time"]
     after = _min_pair_after(ds, m["transient"]) if ds is not None else None
     r_s = float(ds.attrs["safety_radius"]) if ds is not None else float("nan")
+    touch = 2 * HULL_RADIUS
+    when = (f", during the start-up (t < {m['transient']:g} s), while the VSPs head from the "
+            "AUVs' starts to their slots" if t_pair < m["transient"] else "")
     return [Row(f"min distance between AUVs [m] ({main})", "> 0 (\"never collide\")",
                 f"{pair:.4g} (AUVs {m['min_inter_agent_pair'][0]}, "
-                f"{m['min_inter_agent_pair'][1]} at {t_pair:g} s)", verdict(pair > 0),
-                f"{'> 0' if pair > 0 else 'collision'} (criterion: the claim as stated; every "
-                f"step); the minimum is {'below' if pair < r_s else 'above'} R_s = {r_s:g} m "
-                f"at t = {t_pair:g} s, while the VSPs still head from the AUVs' random starts to "
-                f"their slots; over t >= {m['transient']:g} s the minimum is {_g(after)} m "
-                "(saved samples).")]
+                f"{m['min_inter_agent_pair'][1]} at {t_pair:g} s)", verdict(pair > touch),
+                f"{'no collision' if pair > touch else 'the hulls overlap'} (criterion: centres "
+                f"more than 2 x {HULL_RADIUS:g} m apart, two hulls of an assumed {HULL_RADIUS:g} m "
+                f"radius: the paper gives no size; every step); the minimum is "
+                f"{'below' if pair < r_s else 'above'} R_s = {r_s:g} m at t = {t_pair:g} s"
+                f"{when}; over t >= {m['transient']:g} s the minimum is {_g(after)} m "
+                "(saved samples). The repulsion acts between the VSPs, which the AUVs lag.")]
 
 
 def _error_range_row(q, paper, ours, mm, ext, j, windows) -> Row:

@@ -226,3 +226,76 @@ def test_a_sensor_rate_above_the_step_rate_is_refused(short_paper):
     with pytest.raises(ScenarioError, match="sensors.rate = 200.0: 0 \\(every step\\) or <= "
                                             "1/simulation.dt = 100 Hz"):
         short_paper.with_value("sensors.rate", 200.0)
+
+
+# -- heterogeneous fleets --------------------------------------------------------------------
+
+
+def test_identical_rows_are_the_homogeneous_fleet(short_paper):
+    """[vehicle] keys take one row per agent; ten copies of the paper's row give the paper's
+    run bit for bit (the engine always works per agent)."""
+    from flotilla.vehicles import PAPER_MASS
+
+    rows = [list(PAPER_MASS)] * 10
+    a = flotilla.simulate(short_paper)
+    b = flotilla.simulate(short_paper.with_value("vehicle.mass", rows))
+    for name in a.dataset.data_vars:
+        np.testing.assert_array_equal(a.dataset[name].values, b.dataset[name].values)
+
+
+def test_each_agent_moves_with_its_own_mass(short_paper):
+    """A heavier agent 1 (twice the mass, the same damping): its commanded force is about
+    twice the homogeneous fleet's at the start (the controller uses each agent's own M, and
+    the acceleration it asks for is almost the same), the others' are unchanged at t = 0."""
+    from flotilla.vehicles import PAPER_MASS
+
+    rows = [list(PAPER_MASS)] * 10
+    rows[0] = [2 * m for m in PAPER_MASS]
+    a = flotilla.simulate(short_paper).dataset
+    b = flotilla.simulate(short_paper.with_value("vehicle.mass", rows)).dataset
+    np.testing.assert_allclose(b.control_force.values[0, 0], 2 * a.control_force.values[0, 0],
+                               rtol=1e-12)
+    np.testing.assert_array_equal(b.control_force.values[0, 1:], a.control_force.values[0, 1:])
+
+
+@pytest.mark.parametrize("value,key,allowed", [
+    ([[215.0, 215.0, 80.0]] * 3, "vehicle.mass",
+     "3 numbers, or one row per agent (10 rows, as formation.offsets)"),
+    ([[215.0, 215.0, 80.0]] * 9 + [[0.0, 215.0, 80.0]], "vehicle.mass[9][0]",
+     "an array of 3 finite numbers, each > 0"),
+    ([[215.0, 215.0]] * 10, "vehicle.mass[0]", "an array of 3 finite numbers, each > 0"),
+])
+def test_bad_rows_are_refused(short_paper, value, key, allowed):
+    with pytest.raises(ScenarioError) as exc:
+        short_paper.with_value("vehicle.mass", value)
+    assert exc.value.key == key and str(exc.value).endswith(allowed)
+
+
+def test_fleet_spread_draws_each_vehicle_and_keeps_the_poses():
+    from flotilla.vehicles import PAPER_DAMPING_LINEAR, PAPER_MASS
+
+    plain = flotilla.fleet_scenario(12, seed=5)
+    a = flotilla.fleet_scenario(12, seed=5, vehicle_spread=0.2)
+    b = flotilla.fleet_scenario(12, seed=5, vehicle_spread=0.2)
+    assert a["initial"]["pose"] == plain["initial"]["pose"]
+    assert a["vehicle"]["mass"] == b["vehicle"]["mass"]  # seeded
+    mass = np.array(a["vehicle"]["mass"])
+    lin = np.array(a["vehicle"]["damping_linear"])
+    assert mass.shape == (12, 3) and len({tuple(r) for r in mass}) == 12
+    assert np.all(np.abs(mass / PAPER_MASS - 1) <= 0.2 + 1e-6)
+    assert np.all(np.abs(lin / PAPER_DAMPING_LINEAR - 1) <= 0.2 + 1e-6)
+    r = flotilla.simulate(a.with_value("simulation.duration", 5.0))
+    assert r.status == "completed"
+    with pytest.raises(flotilla.ArgumentError, match="vehicle_spread"):
+        flotilla.fleet_scenario(12, vehicle_spread=1.5)
+
+
+def test_a_batch_of_heterogeneous_scenarios(short_paper):
+    from flotilla.batch import simulate_batch
+    from flotilla.vehicles import PAPER_MASS
+
+    rows = [[m * (1 + 0.05 * i) for m in PAPER_MASS] for i in range(10)]
+    s = short_paper.with_value("vehicle.mass", rows)
+    b = simulate_batch(s, seeds=[0, 1])
+    single = flotilla.simulate(flotilla.batch.with_seed(s, 1))
+    np.testing.assert_array_equal(b.dataset.position.values[1], single.dataset.position.values)

@@ -60,7 +60,9 @@ def _coriolis(nu):
 def _f(nu, d_lin=D_LIN, d_quad=D_QUAD):
     """f(nu) (3, N) of the compiled model for the velocities nu (3, N)."""
     f = np.empty_like(nu)
-    uncertainty(nu, MASS, d_lin, d_quad, 1.0 / MASS, f)
+    cols = lambda a: np.ascontiguousarray(np.repeat(np.asarray(a, float)[:, None],  # noqa: E731
+                                                    nu.shape[1], axis=1))  # (3, N) per agent
+    uncertainty(nu, cols(MASS), cols(d_lin), cols(d_quad), cols(1.0 / MASS), f)
     return f
 
 
@@ -132,7 +134,15 @@ def _energy_path(nu0, dt, n_steps, mass, d_lin, d_quad):
     """Kinetic energy nu^T M nu / 2 (n_steps + 1, N) of nu_dot = f(nu) (mu = 0), integrated
     with the RK4 stages of flotilla.integrate from nu0 (3, N)."""
     n = nu0.shape[1]
-    inv_mass = 1.0 / mass
+    m_c = np.empty((3, n))  # the model's per-agent (3, N) parameters: every agent the same
+    dl_c = np.empty((3, n))
+    dq_c = np.empty((3, n))
+    for a in range(3):
+        for i in range(n):
+            m_c[a, i] = mass[a]
+            dl_c[a, i] = d_lin[a]
+            dq_c[a, i] = d_quad[a]
+    inv_mass = 1.0 / m_c
     zero = np.zeros((3, n))
     y = nu0.copy()
     ys = np.empty_like(y)
@@ -148,7 +158,7 @@ def _energy_path(nu0, dt, n_steps, mass, d_lin, d_quad):
         for s in range(4):
             if s > 0:
                 rk4_stage(y, k[s - 1], RK4_NODES[s] * dt, ys)
-            uncertainty(y if s == 0 else ys, mass, d_lin, d_quad, inv_mass, f)
+            uncertainty(y if s == 0 else ys, m_c, dl_c, dq_c, inv_mass, f)
             dynamics(f, zero, k[s])
         rk4_combine(y, k, dt, y)
     return out

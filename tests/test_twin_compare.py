@@ -120,6 +120,15 @@ SMALL_FLEET_SENSORS = (SMALL_FLEET_OCEAN + "\n[sensors]\npose_std = [0.5, 0.4, 0
                        "velocity_std = [0.05, 0.04, 0.01]\nrate = 50.0\nseed = 11\n")
 
 
+# ... and a heterogeneous fleet: every agent its own M and damping (the controller knows
+# each agent's own M).
+SMALL_FLEET_HETERO = (SMALL_FLEET_OCEAN + "\n[vehicle]\nmass = [[215.0, 215.0, 80.0], "
+                      "[180.0, 200.0, 60.0], [260.0, 240.0, 95.0]]\n"
+                      "damping_linear = [[100.0, 200.0, 50.0], [80.0, 150.0, 40.0], "
+                      "[120.0, 260.0, 60.0]]\n"
+                      "damping_quadratic = [100.0, 300.0, 50.0]\n")
+
+
 def paper_params():
     p, _ = flotilla.load_scenario("paper").params()
     return p
@@ -327,7 +336,8 @@ CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-remedy", SMALL_FLEET, 5, (0.0, 20.0)),
          ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0)),
          ("small-ocean", SMALL_FLEET_OCEAN, 5, (0.0, 20.0)),
-         ("small-sensors", SMALL_FLEET_SENSORS, 5, (0.0, 20.0))]
+         ("small-sensors", SMALL_FLEET_SENSORS, 5, (0.0, 20.0)),
+         ("small-hetero", SMALL_FLEET_HETERO, 5, (0.0, 20.0))]
 
 
 @pytest.fixture(scope="module")
@@ -429,7 +439,7 @@ def test_rk4_step_matches_twin(base_params, name, method):
         ds_t, out_t = twin.rhs(t + dt, want, p)
         _close(ws.e.T, out_t["tracking_error"], f"{where} new tracking_error", tag="step")
         _close(ws.nu_c.T, out_t["nu_c"], f"{where} new nu_c", tag="step")
-        _close((ep.mass[:, None] * ws.acc).T, out_t["control"], f"{where} new control",
+        _close((ep.mass * ws.acc).T, out_t["control"], f"{where} new control",
                tag="step")
         _close(ws.f_hat.T, out_t["f_estimate"], f"{where} new f_estimate", tag="step")
         _close(ws.dv[0, VSP_P:VSP_P + 2].T, out_t["tau"], f"{where} new tau", tag="step")

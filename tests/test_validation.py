@@ -140,8 +140,9 @@ CASES = [
      "a finite number > 0 and <= 1.5708",
      "planner.saddle_angle = 2.0: a finite number > 0 and <= 1.5708"),
     ("mass-zero", "[vehicle]\nmass = [215.0, 0.0, 80.0]\n", "vehicle.mass[1]", 0.0,
-     "an array of 3 finite numbers, each > 0",
-     "vehicle.mass[1] = 0.0: an array of 3 finite numbers, each > 0"),
+     "an array of 3 finite numbers, each > 0, or one such row per agent",
+     "vehicle.mass[1] = 0.0: an array of 3 finite numbers, each > 0, or one such row per "
+     "agent"),
     ("rbf-nodes-zero", "[rbf]\nnodes = [7, 0, 3]\n", "rbf.nodes[1]", 0,
      "an array of 3 integers, each >= 1 and <= 64",
      "rbf.nodes[1] = 0: an array of 3 integers, each >= 1 and <= 64"),

@@ -90,7 +90,8 @@ def plant_f(nu, p):
     C(nu) = [[0,0,-m22 v],[0,0,m11 u],[m22 v,-m11 u,0]],
     D(nu) = diag(damp_lin + damp_quad |nu|).
     """
-    m11, m22, _ = p.mass
+    mass = np.asarray(p.mass, float)  # (3,), or (N, 3) for a heterogeneous fleet
+    m11, m22 = mass[..., 0], mass[..., 1]
     u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
     c_nu = np.stack([-m22 * v * r,
                      m11 * u * r,

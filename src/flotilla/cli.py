@@ -371,7 +371,8 @@ def cmd_fleet(args) -> int:
     from .fleet import fleet_scenario
 
     scenario = fleet_scenario(args.n, args.spacing, seed=args.seed, duration=args.duration,
-                              obstacles=not args.no_obstacles)
+                              obstacles=not args.no_obstacles,
+                              vehicle_spread=args.vehicle_spread)
     out = Path(args.out)
     _refuse_existing([out], args.force)
     if out.parent != Path(""):
@@ -684,6 +685,9 @@ def _add_fleet_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=100.0,
                    help="simulation.duration in s (default 100)")
     p.add_argument("--no-obstacles", action="store_true", help="no obstacles")
+    p.add_argument("--vehicle-spread", type=float, default=0.0, metavar="REL",
+                   help="a heterogeneous fleet: mass and damping of each agent the paper's "
+                        "times 1 + REL U(-1, 1), seeded (default 0)")
     p.add_argument("--out", required=True, help="the TOML file to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p.add_argument("--quiet", action="store_true", help="no summary line")

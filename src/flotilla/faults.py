@@ -122,7 +122,8 @@ def apply(fault, x: np.ndarray, p, mon):
         else:
             values[i].reshape(-1)[fault.index] = fault.value
     elif isinstance(fault, ThrustSpike):
-        s.velocity[i] += np.asarray(fault.impulse, float) / p.mass
+        mass = np.broadcast_to(np.asarray(p.mass, float).reshape(-1, 3), (s.velocity.shape[0], 3))
+        s.velocity[i] += np.asarray(fault.impulse, float) / mass[i]
     else:
         row = np.array([[s.vsp_position[i, 0], s.vsp_position[i, 1], float(fault.radius)]])
         p = p._replace(obstacles=np.ascontiguousarray(np.vstack([p.obstacles, row])))

@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from .errors import ArgumentError
+from .vehicles import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
 from .scenario import MAX_AGENTS, Scenario, parse_scenario
 
 #: The paper's obstacles relative to the reference point at t = 0 (m): O1, O2, O3 as
@@ -122,7 +123,7 @@ def fleet_scenario(n: int, spacing: float = 20.0, *, seed: int = 0, duration: fl
                    jitter: float = 2.0, heading_spread: float = math.pi / 6,
                    obstacles: bool = True, encounter_time: float = 60.0,
                    method: str = "CNL-FC", dt: float = 0.01,
-                   save_interval: float = 1.0) -> Scenario:
+                   save_interval: float = 1.0, vehicle_spread: float = 0.0) -> Scenario:
     """A validated scenario of an n-agent lattice fleet (see the module docstring).
 
     Parameters
@@ -147,6 +148,10 @@ def fleet_scenario(n: int, spacing: float = 20.0, *, seed: int = 0, duration: fl
         Seconds until the front rank reaches the first obstacles, >= 0.
     method : str
         Controller variant.
+    vehicle_spread : float
+        A heterogeneous fleet: each agent's mass and damping are the paper's times
+        (1 + vehicle_spread U(-1, 1)), drawn per agent and axis after the poses (so the poses
+        of a seed do not change), in [0, 0.9]; 0: every vehicle the paper's.
     """
     r_safe = 5.0
     offsets = lattice_offsets(n, spacing, r_safe)
@@ -163,12 +168,20 @@ def fleet_scenario(n: int, spacing: float = 20.0, *, seed: int = 0, duration: fl
     xy = offsets + rng.uniform(-jitter, jitter, offsets.shape)
     psi = rng.uniform(-heading_spread, heading_spread, len(offsets))
     pose = np.column_stack([xy, psi]).round(6)
+    spread = _check_float("vehicle_spread", vehicle_spread, "a finite number in [0, 0.9]",
+                          lambda v: 0 <= v <= 0.9)
     data = {
         "simulation": {"duration": duration, "dt": dt, "method": method,
                        "save_interval": save_interval},
         "reference": {"position": [0.0, 0.0], "velocity": [1.0, 0.0], "heading": 0.0},
         "formation": {"offsets": offsets.tolist()},
         "initial": {"pose": pose.tolist()},
+        **({"vehicle": {key: (np.asarray(base) * (1 + spread * rng.uniform(-1, 1, (n, 3))))
+                        .round(6).tolist()
+                        for key, base in (("mass", PAPER_MASS),
+                                          ("damping_linear", PAPER_DAMPING_LINEAR),
+                                          ("damping_quadratic", PAPER_DAMPING_QUADRATIC))}}
+           if spread > 0 else {}),
         "obstacle": ([{"center": [x, y], "radius": r}
                       for x, y, r in fleet_obstacles(offsets, 1.0, encounter_time)]
                      if obstacles else []),
@@ -176,7 +189,8 @@ def fleet_scenario(n: int, spacing: float = 20.0, *, seed: int = 0, duration: fl
     comment = (f"A {len(offsets)}-agent lattice fleet made by flotilla.fleet.fleet_scenario("
                f"n={len(offsets)}, spacing={float(spacing):g}, seed={seed}, jitter={jitter:g}, "
                f"heading_spread={heading_spread:g},\nobstacles={obstacles}, "
-               f"encounter_time={encounter_time:g}); every other key takes the paper's value.")
+               f"encounter_time={encounter_time:g}, vehicle_spread={spread:g}); every other key "
+               "takes the paper's value.")
     return parse_scenario(fleet_toml(data, comment), file=f"<fleet n={len(offsets)}>",
                           name=f"fleet{len(offsets)}")
 

@@ -62,6 +62,7 @@ class Key:
     length: int | None = None  # vec length, or row length for rows
     choices: tuple = ()
     inf_ok: bool = False  # +inf allowed (a limit that is not there)
+    per_agent: bool = False  # a vec that may also be one row per agent
 
     def allowed(self) -> str:
         if self.kind == "str":
@@ -71,7 +72,8 @@ class Key:
         rng = self.range_text()
         if self.kind == "vec":
             what = "numbers (inf: none)" if self.inf_ok else "finite numbers"
-            return f"an array of {self.length} {what}" + (f", each {rng}" if rng else "")
+            rows = f", or one such row per agent" if self.per_agent else ""
+            return f"an array of {self.length} {what}" + (f", each {rng}" if rng else "") + rows
         if self.kind == "ints":
             return f"an array of {self.length} integers" + (f", each {rng}" if rng else "")
         if self.kind == "rows":
@@ -137,13 +139,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spread": _f(40.0, "m", "half-width of the square poses are drawn in", hi=1e6, **POS),
     },
     "vehicle": {
-        "mass": Key("vec", list(PAPER_MASS), "kg, kg, kg m^2", "diagonal of M", length=3, lo=0.0,
-                    lo_open=True),
+        "mass": Key("vec", list(PAPER_MASS), "kg, kg, kg m^2",
+                    "diagonal of M (one row per agent: a heterogeneous fleet)", length=3, lo=0.0,
+                    lo_open=True, per_agent=True),
         "damping_linear": Key("vec", list(PAPER_DAMPING_LINEAR), "N s/m, N s/m, N m s/rad",
-                              "linear damping", length=3, lo=0.0),
+                              "linear damping (or one row per agent)", length=3, lo=0.0,
+                              per_agent=True),
         "damping_quadratic": Key("vec", list(PAPER_DAMPING_QUADRATIC),
-                                 "N s^2/m^2, N s^2/m^2, N m s^2/rad^2", "quadratic damping",
-                                 length=3, lo=0.0),
+                                 "N s^2/m^2, N s^2/m^2, N m s^2/rad^2",
+                                 "quadratic damping (or one row per agent)", length=3, lo=0.0,
+                                 per_agent=True),
     },
     "planner": {
         "c1": _f(0.05, "1/s^2", "VSP position gain (eq. 44)", **POS),
@@ -272,6 +277,12 @@ class _Checker:
             if v not in spec.choices:
                 self.fail(name, v, spec.allowed() + _suggest(str(v), spec.choices))
             return v
+        if spec.per_agent and isinstance(v, list) and v and all(isinstance(r, list) for r in v):
+            if len(v) > MAX_AGENTS:
+                self.fail(name, f"<{len(v)} rows>", f"at most {MAX_AGENTS} rows")
+            one = Key(spec.kind, None, spec.unit, spec.doc, spec.lo, spec.hi, spec.lo_open,
+                      spec.hi_open, spec.length)
+            return [self.value(f"{name}[{i}]", row, one) for i, row in enumerate(v)]
         if spec.kind in ("vec", "ints"):
             if not isinstance(v, list) or len(v) != spec.length:
                 self.fail(name, v, spec.allowed())
@@ -524,6 +535,19 @@ def _obstacle_overlaps(ck: _Checker, obstacles: list) -> None:
                         "(merge overlapping discs into one)")
 
 
+def _vehicle_checks(ck: _Checker, v: dict) -> None:
+    """Per-agent [vehicle] rows, one per agent; a sensor rate the step can sample."""
+    n, dt = len(v["formation"]["offsets"]), v["simulation"]["dt"]
+    for key in ("mass", "damping_linear", "damping_quadratic"):
+        rows = v["vehicle"][key]
+        if rows and isinstance(rows[0], list) and len(rows) != n:
+            ck.fail(f"vehicle.{key}", f"<{len(rows)} rows>",
+                    f"3 numbers, or one row per agent ({n} rows, as formation.offsets)")
+    if v["sensors"]["rate"] * dt > 1.0 + 1e-9:
+        ck.fail("sensors.rate", v["sensors"]["rate"],
+                f"0 (every step) or <= 1/simulation.dt = {1.0 / dt:g} Hz")
+
+
 def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
     sim, ini, pl = v["simulation"], v["initial"], v["planner"]
     _coordinates(ck, v, obstacles)
@@ -535,9 +559,7 @@ def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:
                 f"at most {MAX_STEPS:g} steps of dt = {sim['dt']:g} s")
     if sim["save_interval"] < sim["dt"]:
         ck.fail("simulation.save_interval", sim["save_interval"], f">= simulation.dt = {sim['dt']:g}")
-    if v["sensors"]["rate"] * sim["dt"] > 1.0 + 1e-9:
-        ck.fail("sensors.rate", v["sensors"]["rate"],
-                f"0 (every step) or <= 1/simulation.dt = {1.0 / sim['dt']:g} Hz")
+    _vehicle_checks(ck, v)
     if 0 < sim["checkpoint_interval"] < sim["dt"]:
         ck.fail("simulation.checkpoint_interval", sim["checkpoint_interval"],
                 f"0 (no checkpoints) or >= simulation.dt = {sim['dt']:g}")

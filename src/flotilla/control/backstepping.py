@@ -75,8 +75,8 @@ def control_law(nu, nu_c, f_hat, nu_f, cos_psi, sin_psi, z, h_inv, k2, kc2, kr, 
 @njit(cache=True, error_model="numpy", inline="always")
 def control_input(mass, acc, a, i):
     """mu = M a of eq. 50, axis ``a`` of agent ``i`` (N, N, N m), from the acceleration
-    ``acc`` (3, N) that :func:`control_law` returns."""
-    return mass[a] * acc[a, i]
+    ``acc`` (3, N) that :func:`control_law` returns; ``mass`` (3, N): each agent's M."""
+    return mass[a, i] * acc[a, i]
 
 
 __all__ = ["virtual_control", "control_law", "control_input"]

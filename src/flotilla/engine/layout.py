@@ -253,10 +253,10 @@ class EngineParams(NamedTuple):
     derived values computed once (M^-1, R2(psi_r) l_i, cos of the remedy angle, kc3 lx^kr,
     the RBF grid axes), arrays in the engine's (axis, agent) layout. SI units."""
 
-    mass: np.ndarray  #: (3,) kg, kg, kg m^2
-    inv_mass: np.ndarray  #: (3,) 1/mass
-    damp_lin: np.ndarray  #: (3,)
-    damp_quad: np.ndarray  #: (3,)
+    mass: np.ndarray  #: (3, N) kg, kg, kg m^2: each agent's diagonal of M
+    inv_mass: np.ndarray  #: (3, N) 1/mass
+    damp_lin: np.ndarray  #: (3, N)
+    damp_quad: np.ndarray  #: (3, N)
     slot_offset: np.ndarray  #: (2, N) R2(psi_r) l_i, m
     ref_position: np.ndarray  #: (2,) q_r(0), m
     ref_velocity: np.ndarray  #: (2,) p_r, m/s
@@ -312,11 +312,13 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
     one = np.zeros(1)
     au, av, ar = axes if axes is not None else (one, one, one)
     n = p.offsets.shape[0]
-    mass = f64(p.mass)
+    agents = lambda a: f64(np.broadcast_to(np.asarray(a, np.float64).reshape(-1, 3),  # noqa: E731
+                                           (n, 3)).T)  # (3, N): one column per agent
+    mass = agents(p.mass)
     with np.errstate(divide="ignore", over="ignore"):  # a zero or tiny mass gives inf (diverges)
         inv_mass = f64(1.0 / mass)
     return EngineParams(
-        mass, inv_mass, f64(p.damp_lin), f64(p.damp_quad),
+        mass, inv_mass, agents(p.damp_lin), agents(p.damp_quad),
         slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
         f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
         float(p.c1), float(p.c2), float(p.k_rep), float(p.r_safe), bool(p.saddle_remedy == 1),

@@ -22,15 +22,15 @@ from ..vmath import jit
 @jit
 def saturate(acc, mass, inv_mass, max_force, acc_applied):
     """M^-1 sat(M acc) into ``acc_applied`` (3, N), from the commanded acceleration
-    ``acc`` = M^-1 mu (3, N); returns nothing."""
+    ``acc`` = M^-1 mu (3, N); ``mass``, ``inv_mass`` (3, N): each agent's."""
     for a in range(3):
         lim = max_force[a]
         for i in range(acc.shape[1]):
-            mu = mass[a] * acc[a, i]
+            mu = mass[a, i] * acc[a, i]
             if mu > lim:
-                acc_applied[a, i] = lim * inv_mass[a]
+                acc_applied[a, i] = lim * inv_mass[a, i]
             elif mu < -lim:
-                acc_applied[a, i] = -lim * inv_mass[a]
+                acc_applied[a, i] = -lim * inv_mass[a, i]
             else:  # inside the limits: the command exactly
                 acc_applied[a, i] = acc[a, i]
 

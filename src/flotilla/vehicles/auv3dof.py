@@ -52,15 +52,20 @@ def kinematics(nu, cos_psi, sin_psi, pose_dot):
 @jit
 def uncertainty(nu, mass, damp_lin, damp_quad, inv_mass, f):
     """f(nu) = M^-1 (-C(nu) nu - D(nu) nu) (eq. 41, module docstring) into ``f`` (3, N): the
-    dynamics the network learns. ``inv_mass`` = 1/mass."""
+    dynamics the network learns. ``mass``, ``damp_lin``, ``damp_quad``, ``inv_mass`` = 1/mass:
+    (3, N), each agent's own (a heterogeneous fleet)."""
     for i in range(nu.shape[1]):
         u = nu[0, i]
         v = nu[1, i]
         r = nu[2, i]
-        f[0, i] = (-((-mass[1] * v) * r) - (damp_lin[0] + damp_quad[0] * abs(u)) * u) * inv_mass[0]
-        f[1, i] = (-((mass[0] * u) * r) - (damp_lin[1] + damp_quad[1] * abs(v)) * v) * inv_mass[1]
-        f[2, i] = ((-((mass[1] * v) * u + (-mass[0] * u) * v)
-                    - (damp_lin[2] + damp_quad[2] * abs(r)) * r) * inv_mass[2])
+        m0 = mass[0, i]
+        m1 = mass[1, i]
+        f[0, i] = ((-((-m1 * v) * r) - (damp_lin[0, i] + damp_quad[0, i] * abs(u)) * u)
+                   * inv_mass[0, i])
+        f[1, i] = ((-((m0 * u) * r) - (damp_lin[1, i] + damp_quad[1, i] * abs(v)) * v)
+                   * inv_mass[1, i])
+        f[2, i] = ((-((m1 * v) * u + (-m0 * u) * v)
+                    - (damp_lin[2, i] + damp_quad[2, i] * abs(r)) * r) * inv_mass[2, i])
 
 
 @jit

@@ -251,24 +251,20 @@ def upgrade(ds: xr.Dataset) -> xr.Dataset:
     if int(ds.attrs.get("result_format", 1)) >= 3:
         return ds
     out = ds.copy()
-    if "initial_pose" in out.data_vars:  # a batch's initial poses [x, y, psi]
-        old = out["initial_pose"]
-        out["initial_position"] = (old.isel(axis=[0, 1]).rename({"axis": "xy"})
-                                   .drop_vars("axis", errors="ignore")
-                                   .assign_coords(xy=["x", "y"]))
-        out["initial_position"].attrs = {"units": "m", "long_name": "initial AUV position"}
-        out["initial_heading"] = old.isel(axis=2).drop_vars("axis", errors="ignore")
-        out["initial_heading"].attrs = {"units": "rad", "long_name": "initial AUV heading"}
-        out = out.drop_vars("initial_pose")
-    for whole, (two, one) in COMBINED.items():
+    old_parts = {**{whole: (two, one, VARIABLES[two][0][-1]) for whole, (two, one) in
+                    COMBINED.items()},
+                 "initial_pose": ("initial_position", "initial_heading", "xy")}  # a batch's
+    for whole, (two, one, dim) in old_parts.items():
         if whole not in out.data_vars:
             continue
         old = out[whole]
-        dim = VARIABLES[two][0][-1]
         part = old.isel(axis=[0, 1]).rename({"axis": dim}).drop_vars("axis", errors="ignore")
-        out[two] = part.assign_coords({dim: ["x", "y"] if dim == "xy" else ["u", "v"]})
+        out[two] = part.assign_coords({dim: LABELS[dim]})
         out[one] = old.isel(axis=2).drop_vars("axis", errors="ignore")
         out = out.drop_vars(whole)
+    if "initial_position" in out.data_vars:
+        out["initial_position"].attrs = {"units": "m", "long_name": "initial AUV position"}
+        out["initial_heading"].attrs = {"units": "rad", "long_name": "initial AUV heading"}
     out = out.drop_vars("axis", errors="ignore")
     if "applied_control_force" not in out and "control_force" in out:  # no limits before
         out["applied_control_force"] = out["control_force"]

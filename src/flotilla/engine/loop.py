@@ -23,6 +23,7 @@ import numpy as np
 from .. import faults as _faults
 from ..control.backstepping import control_input
 from ..control.funnel import funnel
+from ..vehicles.actuators import applied
 from ..errors import FailureEvent
 from ..params import Params, Watch
 from ..vmath import jit
@@ -54,7 +55,7 @@ def store(rec, j, t, x, ep, ws):
             rec.virtual_control[j, i, a] = ws.nu_c[a, i]
             rec.control[j, i, a] = control_input(ep.mass, ws.acc, a, i)
             rec.applied_control[j, i, a] = control_input(
-                ep.mass, ws.acc_app if ep.use_limits else ws.acc, a, i)
+                ep.mass, applied(ep.use_limits, ws.acc, ws.acc_app), a, i)
             rec.measured_pose[j, i, a] = ws.pose_m[a, i] if ep.use_sensors else s.pose[i, a]
             rec.f[j, i, a] = ws.f[a, i]
             rec.f_estimate[j, i, a] = ws.f_hat[a, i]

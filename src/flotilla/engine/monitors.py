@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.backstepping import control_input
+from ..vehicles.actuators import applied
 from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells
@@ -217,7 +218,7 @@ def check(t, x, dt, ep, w, mon, ws):
         return code, i, k, False
     distance_monitors(t, s, ep.obstacles, ep.use_cells, ws.rep, ws.cells, mon)
     stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, VSP_PSI], w, mon)
-    actuator_monitors(dt, s, ws.acc_app if ep.use_limits else ws.acc, ep.mass, ep.max_force,
+    actuator_monitors(dt, s, applied(ep.use_limits, ws.acc, ws.acc_app), ep.mass, ep.max_force,
                       mon)
     if ep.use_sensors:
         sensor_monitors(dt, ws.e_raw, m, mon)

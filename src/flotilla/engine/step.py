@@ -35,7 +35,7 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
                                   weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..ocean.current import add_frame_rotation, body_current, relative_velocity
-from ..vehicles.actuators import saturate
+from ..vehicles.actuators import applied, saturate
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import keep_inside, measure, measurement_noise
 from ..vmath import cos_sin, jit, jit_stage
@@ -313,7 +313,7 @@ def rhs(t, x, ep):
     for a in range(3):
         for i in range(n):
             mu[a, i] = control_input(ep.mass, ws.acc, a, i)
-            tau[a, i] = control_input(ep.mass, ws.acc_app if ep.use_limits else ws.acc, a, i)
+            tau[a, i] = control_input(ep.mass, applied(ep.use_limits, ws.acc, ws.acc_app), a, i)
     eta_d = ws.vs[0, VSP_Q:VSP_Q + 3].T.copy()
     out = Outputs(d[VSP_P:VSP_P + 2].T.copy(), d[VSP_PSI].copy(), eta_d, ws.e.T.copy(), m,
                   ws.nu_c.T.copy(), k[NU_E:NU_E + 3].T.copy(), ws.e2.T.copy(), mu.T.copy(),

@@ -16,6 +16,8 @@ Arrays are (axis, agent), agents contiguous.
 
 from __future__ import annotations
 
+from numba import njit
+
 from ..vmath import jit
 
 
@@ -35,4 +37,11 @@ def saturate(acc, mass, inv_mass, max_force, acc_applied):
                 acc_applied[a, i] = acc[a, i]
 
 
-__all__ = ["saturate"]
+@njit(cache=True, error_model="numpy", inline="always")
+def applied(use_limits, acc, acc_applied):
+    """M^-1 tau, the acceleration the thrusters give: ``acc_applied`` (from :func:`saturate`)
+    with limits, the command ``acc`` itself without (then saturate is never called)."""
+    return acc_applied if use_limits else acc
+
+
+__all__ = ["saturate", "applied"]

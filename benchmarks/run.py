@@ -20,9 +20,11 @@ Cases
      ``flotilla run`` does) for 2,000 s and for 20,000 s (quick: 200 s and 2,000 s), and the
      long one kept in memory (``simulate()`` then ``Result.save``) as the baseline; the
      ratio is the peak RSS of the long streamed run over the short one's (target <= 1.2)
-  f  the ocean and the vehicle: the paper run (500 s; quick: 20 s) with a 0.5 m/s current
-     across the path and thrust limits of 5000 N / N m, against the same run without them;
-     the ratio is with / without (target <= 1.3; sensor noise is not implemented yet)
+  f  the ocean and the vehicle: the paper run (500 s; quick: 20 s) with everything of
+     docs/model.md's "Beyond the paper" on (a 0.5 m/s current across the path varying as a
+     Gauss-Markov process, thrust limits of 5000 N / N m with a 0.1 s lag, rate limits and the
+     auxiliary anti-windup system, navigation noise with a Gauss-Markov bias sampled at
+     10 Hz), against the same run without them; the ratio is with / without (target <= 1.3)
 
 The baseline integrates the same scenario with the twin's RK4 step (dynamics only: it checks
 no failures and saves nothing). Its cost per step is constant, so for long or large cases it
@@ -183,10 +185,21 @@ def worker_memory(args) -> dict:
             "samples": r.metrics["saved_samples"]}
 
 
+#: Case f: every key of the ocean, actuator and sensor sections on.
+OCEAN = {"current.speed": 0.5, "current.direction": math.pi / 2, "current.speed_std": 0.1,
+         "current.direction_std": 0.2, "current.time_constant": 300.0,
+         "actuator.max_force": [5000.0, 5000.0, 5000.0], "actuator.time_constant": 0.1,
+         "actuator.max_rate": [5e4, 5e4, 5e4], "actuator.anti_windup": "auxiliary",
+         "sensors.pose_std": [0.5, 0.5, 0.0175], "sensors.velocity_std": [0.01, 0.01, 0.002],
+         "sensors.rate": 10.0, "sensors.bias_std": [0.5, 0.5, 0.01, 0.005, 0.005, 0.0],
+         "sensors.bias_time_constant": 300.0}
+
+
 def _ocean(duration):
-    return (_paper(duration).with_value("current.speed", 0.5)
-            .with_value("current.direction", math.pi / 2)
-            .with_value("actuator.max_force", [5000.0, 5000.0, 5000.0]))
+    s = _paper(duration)
+    for key, value in OCEAN.items():
+        s = s.with_value(key, value)
+    return s
 
 
 def run_worker(name: str, args: dict) -> dict:
@@ -351,7 +364,7 @@ def run_cases(cases: str, cfg: dict, budget: float, log) -> dict:
         ratio = ocean["time_s"] / still["time_s"]
         summary["f_ratio"] = ratio
         for label, r in (("still water, unbounded thrust", still),
-                         ("0.5 m/s current across, limits 5000", ocean)):
+                         ("current, thrusters, noise on", ocean)):
             rows.append({"case": "f", "what": f"paper {cfg['a_duration']:g} s, {label}",
                          "flotilla_s": r["time_s"], "first_call_s": r["first_call_s"],
                          "baseline_s": None, "ratio": ratio if r is ocean else None,

@@ -299,3 +299,174 @@ def test_a_batch_of_heterogeneous_scenarios(short_paper):
     b = simulate_batch(s, seeds=[0, 1])
     single = flotilla.simulate(flotilla.batch.with_seed(s, 1))
     np.testing.assert_array_equal(b.dataset.position.values[1], single.dataset.position.values)
+
+
+# -- thruster lag, rate limit, anti-windup -------------------------------------------------------
+
+
+def _lag_response(command, thrust0, time_constant, max_rate, dt, n):
+    """RK4 of the engine's lag law (vehicles.actuators.lag_rate) for a constant command."""
+    from flotilla.integrate import RK4_NODES, rk4_combine, rk4_stage
+    from flotilla.vehicles.actuators import lag_rate
+
+    mass = np.ones((3, 1))
+    acc = np.asarray(command, float).reshape(3, 1)  # M = 1: acc = mu
+    y = np.asarray(thrust0, float).reshape(3, 1).copy()
+    k = np.zeros((4, 3, 1))
+    ys = np.zeros((3, 1))
+    out = [y[:, 0].copy()]
+    for _ in range(n):
+        lag_rate(acc, mass, y, time_constant, max_rate, k[0])
+        for s in range(1, 4):
+            rk4_stage(y, k[s - 1], RK4_NODES[s] * dt, ys)
+            lag_rate(acc, mass, ys, time_constant, max_rate, k[s])
+        rk4_combine(y, k, dt, y)
+        out.append(y[:, 0].copy())
+    return np.array(out)
+
+
+def test_the_lag_step_response_is_the_closed_form():
+    """A step of the command from 0: tau_a(t) = mu (1 - exp(-t/T)) per axis (no rate limit);
+    RK4 at dt/T = 0.02 is exact to ~1e-9 of mu."""
+    mu, T, dt, n = np.array([1000.0, -400.0, 50.0]), 0.5, 0.01, 300
+    got = _lag_response(mu, np.zeros(3), T, np.full(3, np.inf), dt, n)
+    t = np.arange(n + 1)[:, None] * dt
+    np.testing.assert_allclose(got, mu * (1.0 - np.exp(-t / T)), rtol=0, atol=1e-9 * 1000.0)
+
+
+def test_the_rate_limit_ramps_then_the_lag_takes_over():
+    """With max_rate R below mu/T the thrusters ramp at R until (mu - tau_a)/T = R, at
+    t1 = (mu - R T)/R, then follow the lag: tau_a = mu - R T exp(-(t - t1)/T)."""
+    mu, T, R, dt, n = 1000.0, 0.5, 500.0, 0.001, 3000
+    got = _lag_response([mu, 0.0, 0.0], np.zeros(3), T, np.array([R, R, R]), dt, n)[:, 0]
+    t = np.arange(n + 1) * dt
+    t1 = (mu - R * T) / R
+    want = np.where(t <= t1, R * t, mu - R * T * np.exp(-(t - t1) / T))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * mu)  # the kink at t1: O(dt^2)
+
+
+@pytest.fixture(scope="module")
+def lagging(short_paper):
+    s = (short_paper.with_value("actuator.max_force", [3000.0, 2500.0, 1500.0])
+         .with_value("actuator.time_constant", 0.1)
+         .with_value("actuator.max_rate", [30000.0, 25000.0, 15000.0]))
+    return s, flotilla.simulate(s)
+
+
+def test_lagging_thrusters_stay_within_their_limits(lagging):
+    s, r = lagging
+    lim = np.array(s["actuator"]["max_force"])
+    ds = r.dataset
+    tau = np.concatenate([ds.applied_control_force.values,
+                          ds.applied_control_moment.values[..., None]], axis=-1)
+    assert np.all(np.abs(tau) <= lim + 1e-9)  # every saved sample
+    assert np.all(np.array(r.metrics["max_applied_control"]) <= lim + 1e-9)  # every step
+    assert max(r.metrics["saturated_fraction"]) > 0.0
+    # the thrusters lag: the applied force is not the command, even below the limits
+    mu = np.concatenate([ds.control_force.values, ds.control_moment.values[..., None]], -1)
+    inside = np.abs(mu) < 0.5 * lim
+    assert np.any(np.abs(tau - mu)[inside] > 1.0)
+
+
+def test_anti_windup_changes_a_saturated_run_and_nothing_without_limits(short_paper):
+    """With limits that bind, 'auxiliary' changes the run; without limits or a lag (Delta = 0,
+    zeta stays 0) it gives the run without it bit for bit."""
+    limited = short_paper.with_value("actuator.max_force", [1500.0, 1500.0, 800.0])
+    a = flotilla.simulate(limited)
+    b = flotilla.simulate(limited.with_value("actuator.anti_windup", "auxiliary"))
+    assert not np.array_equal(a.dataset.control_force.values, b.dataset.control_force.values)
+    c = flotilla.simulate(short_paper)
+    d = flotilla.simulate(short_paper.with_value("actuator.anti_windup", "auxiliary"))
+    for name in c.dataset.data_vars:
+        np.testing.assert_array_equal(c.dataset[name].values, d.dataset[name].values)
+
+
+# -- Gauss-Markov bias and current ------------------------------------------------------------
+
+
+def test_the_bias_has_its_std_and_correlation_time(short_paper):
+    """A run of 1,000 correlation times (T_b = 1 s, 1,000 s, sampled at 10 Hz, no white
+    noise): the measured minus the true pose is the bias alone; its std is within 10 % of
+    bias_std and its correlation time, -Delta / ln(lag-1 autocorrelation), within 10 % of
+    T_b, pooled over the 4 agents and x, y, psi. (Expected sampling error: about 3 % and
+    1.5 %.)"""
+    offsets = [[10.0, 0.0], [-10.0, 0.0], [0.0, 10.0], [0.0, -10.0]]
+    std = np.array([0.05, 0.08, 0.004])
+    s = flotilla.parse_scenario(
+        f"[formation]\noffsets = {offsets}\n[initial]\nseed = 2\nspread = 10.0\n"
+        "[simulation]\nduration = 1000.0\nsave_interval = 0.1\n"
+        f"[sensors]\nbias_std = {[float(x) for x in std] + [0.0, 0.0, 0.0]}\nbias_time_constant = 1.0\n"
+        "rate = 10.0\nseed = 3\n[reference]\nposition = [0.0, 0.0]\n", name="bias")
+    r = flotilla.simulate(s)
+    assert r.status == "completed"
+    ds = r.dataset
+    b = np.concatenate([ds.measured_position.values - ds.position.values,
+                        (ds.measured_heading.values - ds.heading.values)[..., None]], -1)
+    b = b / std  # (T, N, 3), unit std
+    assert np.all(np.isfinite(b))
+    got_std = np.sqrt(np.mean(b ** 2))
+    x0, x1 = b[:-1].reshape(-1), b[1:].reshape(-1)
+    rho = np.sum(x0 * x1) / np.sum(x0 * x0)
+    tau = -0.1 / np.log(rho)
+    assert abs(got_std - 1.0) < 0.10, got_std
+    assert abs(tau - 1.0) < 0.10, tau
+
+
+def test_a_varying_current_is_seeded_and_its_absence_is_the_constant_current(short_paper):
+    base = short_paper.with_value("current.speed", 0.4).with_value("current.direction", 1.0)
+    a = flotilla.simulate(base)
+    b = flotilla.simulate(base.with_value("current.seed", 7).with_value("current.time_constant",
+                                                                       50.0))
+    for name in a.dataset.data_vars:  # stds 0: the seed and time constant change nothing
+        np.testing.assert_array_equal(a.dataset[name].values, b.dataset[name].values)
+    varying = base.with_value("current.speed_std", 0.2).with_value("current.direction_std", 0.5)
+    c = flotilla.simulate(varying.with_value("current.seed", 1))
+    d = flotilla.simulate(varying.with_value("current.seed", 1))
+    e = flotilla.simulate(varying.with_value("current.seed", 2))
+    np.testing.assert_array_equal(c.dataset.position.values, d.dataset.position.values)
+    assert not np.array_equal(c.dataset.position.values, e.dataset.position.values)
+    assert not np.array_equal(a.dataset.position.values, c.dataset.position.values)
+
+
+def test_the_variation_steps_as_its_closed_form():
+    """step_variation is the exact Gauss-Markov step: after one sample the offset is
+    a d + sqrt(1 - a^2) sigma w_k with the keyed w_k; no new sample, no change."""
+    from flotilla.ocean.current import step_variation
+    from flotilla.vehicles.sensors import gaussian
+
+    std, a = np.array([0.2, 0.3]), np.exp(-0.01 / 5.0)
+    d = np.array([0.1, -0.2])
+    step_variation(0.5, 0.505, 100.0, 9, std, a, d)  # floor(50.5) == floor(50.0): no sample
+    np.testing.assert_array_equal(d, [0.1, -0.2])
+    step_variation(0.5, 0.51, 100.0, 9, std, a, d)
+    want = [a * 0.1 + np.sqrt(1 - a * a) * 0.2 * gaussian(9, 0, 51, 16),
+            a * -0.2 + np.sqrt(1 - a * a) * 0.3 * gaussian(9, 0, 51, 17)]
+    np.testing.assert_allclose(d, want, rtol=1e-15)
+
+
+@pytest.mark.parametrize("key,value,allowed", [
+    ("current.speed_std", -0.1, "a finite number >= 0 and <= 5"),
+    ("current.direction_std", 11.0, "a finite number >= 0 and <= 10"),
+    ("current.time_constant", 0.0, "a finite number > 0 and <= 1e+07"),
+    ("current.seed", -1, "an integer >= 0 and <= 9.22337e+18"),
+    ("actuator.time_constant", -0.1, "a finite number >= 0 and <= 10000"),
+    ("actuator.time_constant", 0.005, "0 (no lag) or >= simulation.dt = 0.01 s (RK4 is "
+     "unstable on the lag for time_constant < dt / 2.785)"),
+    ("actuator.max_rate", [0.0, 1.0, 1.0], "an array of 3 numbers (inf: none), each > 0"),
+    ("actuator.max_rate", [1000.0, math.inf, math.inf], "inf on every axis unless "
+     "actuator.time_constant > 0 (a rate limit needs the thrusters' lag state)"),
+    ("actuator.anti_windup", "auxilary", "one of 'none', 'auxiliary', 'chen' (did you mean "
+     "'auxiliary'?)"),
+    ("actuator.anti_windup_gain", 0.0, "a finite number > 0 and <= 10000"),
+    ("actuator.anti_windup_threshold", -1.0, "a finite number > 0 and <= 1000"),
+    ("sensors.bias_std", [0.1, 0.1, 0.1], "an array of 6 finite numbers, each >= 0 and <= 100"),
+    ("sensors.bias_std", [0.1] * 5 + [-0.1], "an array of 6 finite numbers, each >= 0 and <= "
+     "100"),
+    ("sensors.bias_time_constant", 0.0, "a finite number > 0 and <= 1e+07"),
+])
+def test_bad_values_of_the_new_keys_are_refused(short_paper, key, value, allowed):
+    with pytest.raises(ScenarioError) as exc:
+        short_paper.with_value(key, value)
+    assert str(exc.value).endswith(f": {allowed}"), str(exc.value)
+    assert exc.value.key.startswith(key)
+    assert "\n" not in str(exc.value)

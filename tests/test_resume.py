@@ -78,6 +78,29 @@ def test_an_interrupted_run_resumes_bit_for_bit(tmp_path):
     assert differences(tmp_path / "full", tmp_path / "cut") == []
 
 
+def test_the_checkpoint_carries_the_ocean_thrusters_and_sensors(tmp_path):
+    """With a varying current, lagging rate-limited thrusters, anti-windup and biased sampled
+    sensors, an interrupted run resumes bit for bit: the checkpoint holds the thrusters' and
+    the auxiliary state (integrated) and the bias and current offsets (discrete)."""
+    s = _short()
+    for key, value in [("current.speed", 0.4), ("current.speed_std", 0.1),
+                       ("current.direction_std", 0.3), ("current.time_constant", 5.0),
+                       ("actuator.max_force", [5000.0, 5000.0, 3000.0]),
+                       ("actuator.time_constant", 0.05), ("actuator.max_rate", [5e5, 5e5, 2e5]),
+                       ("actuator.anti_windup", "auxiliary"),
+                       ("sensors.pose_std", [0.2, 0.2, 0.01]), ("sensors.rate", 20.0),
+                       ("sensors.bias_std", [0.3, 0.3, 0.01, 0.02, 0.02, 0.002]),
+                       ("sensors.bias_time_constant", 4.0)]:
+        s = s.with_value(key, value)
+    flotilla.simulate(s, out=tmp_path / "full")
+    calls = []
+    r = flotilla.simulate(s, out=tmp_path / "cut", chunk_steps=300,
+                          stop=lambda: calls.append(1) or len(calls) > 5)
+    assert r.status == "interrupted"
+    assert flotilla.resume(tmp_path / "cut").status == "completed"
+    assert differences(tmp_path / "full", tmp_path / "cut") == []
+
+
 def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path):
     """No checkpoint yet: resume() drops the parts and runs from t = 0."""
     s = _short(every=0.0)  # no checkpoints at all

@@ -120,6 +120,22 @@ SMALL_FLEET_SENSORS = (SMALL_FLEET_OCEAN + "\n[sensors]\npose_std = [0.5, 0.4, 0
                        "velocity_std = [0.05, 0.04, 0.01]\nrate = 50.0\nseed = 11\n")
 
 
+# ... and thrusters with a lag, a rate limit and the auxiliary anti-windup system (the limits
+# bind), in the current.
+SMALL_FLEET_LAG = (SMALL_FLEET + "\n[current]\nspeed = 0.6\ndirection = 2.0\n"
+                   "\n[actuator]\nmax_force = [300.0, 200.0, 40.0]\ntime_constant = 0.05\n"
+                   "max_rate = [4000.0, 3000.0, 1.0e6]\nanti_windup = \"auxiliary\"\n"
+                   "anti_windup_gain = 2.0\n")
+
+# ... and a current whose speed and direction vary, and navigation noise with a Gauss-Markov
+# bias (sampled every second step), thrusters that clip and Chen, Ge and Ren's anti-windup
+# (its nonlinear term is stiff: compared per step and stage, not over a run).
+SMALL_FLEET_DRIFT = (SMALL_FLEET + "\n[current]\nspeed = 0.6\ndirection = 2.0\n"
+                     "speed_std = 0.2\ndirection_std = 0.3\ntime_constant = 0.05\nseed = 5\n"
+                     "\n[actuator]\nmax_force = [300.0, 200.0, 40.0]\nanti_windup = \"chen\"\n"
+                     "anti_windup_threshold = 0.05\n\n[sensors]\npose_std = [0.5, 0.4, 0.05]\nrate = 50.0\nseed = 11\n"
+                     "bias_std = [0.3, 0.2, 0.02, 0.05, 0.04, 0.01]\nbias_time_constant = 0.1\n")
+
 # ... and a heterogeneous fleet: every agent its own M and damping (the controller knows
 # each agent's own M).
 SMALL_FLEET_HETERO = (SMALL_FLEET_OCEAN + "\n[vehicle]\nmass = [[215.0, 215.0, 80.0], "
@@ -258,7 +274,27 @@ def random_state(p, t, rng):
     s.nu_hat[:] = s.velocity + rng.normal(0.0, 0.2, (n, 3))
     s.weights[:] = rng.normal(0.0, 0.5, (n, n_rbf, 3)).transpose(0, 2, 1)  # W -> W^T
     s.integrals[:] = rng.uniform(0.0, 10.0, (n, 4))
+    ep = prepare(p)
+    if ep.use_lag:  # thrusters' state near the limits, some beyond them (clipped)
+        s.thrust[:] = rng.uniform(-1.5, 1.5, (n, 3)) * np.where(np.isfinite(p.max_force),
+                                                                 p.max_force, 500.0)
+    if ep.use_windup:  # both branches of the auxiliary system: |zeta| below and above sigma
+        s.windup[:] = rng.normal(0.0, 0.2, (n, 3))
+        s.windup[0] = 0.2 * p.anti_windup_threshold / np.sqrt(3.0)
+    if ep.use_bias:
+        s.sensor_bias[:] = rng.normal(0.0, 1.0, (n, 6)) * p.bias_std
+    if ep.use_variation:
+        s.current_offset[:] = rng.normal(0.0, 1.0, 2) * p.current_std
     return x
+
+
+def active_fields(p):
+    """The State fields a step changes for these parameters (the last four only when their
+    section switches them on)."""
+    ep = prepare(p)
+    off = {"thrust": not ep.use_lag, "windup": not ep.use_windup,
+           "sensor_bias": not ep.use_bias, "current_offset": not ep.use_variation}
+    return [k for k in State._fields if not off.get(k, False)]
 
 
 def branches(t, s, p):
@@ -337,7 +373,9 @@ CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-printed", SMALL_FLEET_PRINTED, 5, (0.0, 20.0)),
          ("small-ocean", SMALL_FLEET_OCEAN, 5, (0.0, 20.0)),
          ("small-sensors", SMALL_FLEET_SENSORS, 5, (0.0, 20.0)),
-         ("small-hetero", SMALL_FLEET_HETERO, 5, (0.0, 20.0))]
+         ("small-hetero", SMALL_FLEET_HETERO, 5, (0.0, 20.0)),
+         ("small-lag", SMALL_FLEET_LAG, 5, (0.0, 20.0)),
+         ("small-drift", SMALL_FLEET_DRIFT, 5, (0.0, 20.0))]
 
 
 @pytest.fixture(scope="module")
@@ -431,10 +469,12 @@ def test_rk4_step_matches_twin(base_params, name, method):
         where = f"{name}/{method} state {j}:"
         for key in State._fields:
             _close(got[key], want[key], f"{where} step {key}", tag="step")
-        # The step did something to every field (the comparison is not of the old state).
+        # The step did something to every field in use (the comparison is not of the old
+        # state); the discrete ones change only at a new sample (checked in test_ocean).
         old = to_twin(x, p)
-        for key in State._fields:
-            assert not np.array_equal(got[key], old[key]), key
+        for key in active_fields(p):
+            if key not in ("sensor_bias", "current_offset"):
+                assert not np.array_equal(got[key], old[key]), key
         # ws holds the first stage at (t + dt, x_new): compare with the twin there.
         ds_t, out_t = twin.rhs(t + dt, want, p)
         _close(ws.e.T, out_t["tracking_error"], f"{where} new tracking_error", tag="step")
@@ -532,3 +572,77 @@ def test_the_sensor_case_feeds_the_noise_to_the_controller_only(base_params):
     assert np.all(a.control != b.control)
     np.testing.assert_array_equal(a.f, b.f)
     np.testing.assert_array_equal(a.tracking_error, b.tracking_error)
+
+
+def test_the_lag_case_exercises_lag_and_rate_limit(base_params):
+    """In the small-lag case, at the compared states, the rate limit binds on some axes and
+    not on others and the applied force is the clipped thrusters' state (not the command)."""
+    p = base_params["small-lag"]
+    ep = prepare(p)
+    assert ep.use_lag and ep.use_windup and ep.use_limits and not ep.windup_chen
+    rng = np.random.default_rng([20240531, 0, len("small-lag")])
+    at_rate = free = 0
+    for _ in range(5):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        x_dot, out = rhs(t, x, ep)
+        s, ds = to_twin(x, p), to_twin(x_dot, p)
+        rate = np.abs(ds["thrust"])
+        at_rate += int(np.sum(rate == np.broadcast_to(p.max_rate, rate.shape)))
+        free += int(np.sum(rate < np.broadcast_to(p.max_rate, rate.shape)))
+        np.testing.assert_allclose(out.applied_control,  # M (M^-1 tau): an ulp
+                                   np.clip(s["thrust"], -p.max_force, p.max_force), rtol=1e-15)
+        assert np.any(out.applied_control != out.control)
+    assert at_rate > 0 and free > 0
+
+
+def test_the_drift_case_exercises_both_branches_of_chens_system(base_params):
+    """In the small-drift case the compared states have |zeta| below and above sigma (both
+    branches of the 'chen' form), and its nonlinear term changes zeta_dot."""
+    p = base_params["small-drift"]
+    ep = prepare(p)
+    assert ep.use_windup and ep.windup_chen and ep.use_bias and ep.use_variation
+    rng = np.random.default_rng([20240531, 0, len("small-drift")])
+    inside = outside = 0
+    for _ in range(5):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        linear = prepare(p._replace(anti_windup=1))
+        a = to_twin(rhs(t, x, ep)[0], p)["windup"]
+        b = to_twin(rhs(t, x, linear)[0], p)["windup"]
+        norm = np.linalg.norm(to_twin(x, p)["windup"], axis=1)
+        inside += int(np.sum(norm < p.anti_windup_threshold))
+        outside += int(np.sum(norm >= p.anti_windup_threshold))
+        np.testing.assert_array_equal(a[norm < p.anti_windup_threshold],
+                                      b[norm < p.anti_windup_threshold])
+        assert np.all(a[norm >= p.anti_windup_threshold] != b[norm >= p.anti_windup_threshold])
+    assert inside > 0 and outside > 0
+
+
+@pytest.mark.parametrize("name", ["small-lag", "small-drift"])
+def test_short_run_with_the_world_on_matches_twin(base_params, name):
+    """100 RK4 steps of the compiled loop against twin.simulate with the lag, the rate limit,
+    the anti-windup system, the varying current and the biased, sampled sensors: the
+    discrete states (bias, current offsets) step at the same samples, bit for bit in their
+    draws; everything else to the round-off bound of the paper's run (1e-10 with the floor)."""
+    # Chen's nonlinear term is stiff (control.anti_windup): the run uses the linear form.
+    sc = flotilla.parse_scenario({"small-lag": SMALL_FLEET_LAG,
+                                  "small-drift": SMALL_FLEET_DRIFT.replace('"chen"',
+                                                                           '"auxiliary"')}[name])
+    p, w = sc.params()
+    ini = sc.initial()
+    x0 = initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"],
+                       ini["vsp_velocity"])
+    dt, n_steps = 0.01, 100
+    raw = integrate(p, w, x0, dt, n_steps * dt, 0.5)
+    assert raw.failure is None and raw.steps == n_steps
+    s_twin = twin.simulate(to_twin(x0, p), p, dt, n_steps)
+    got = to_twin(raw.final_state, p)
+    for key in active_fields(p):
+        _close(got[key], s_twin[key], f"{name} run {key}", rtol=1e-10, tag="run")
+    start = to_twin(x0, p)
+    if name == "small-drift":  # the discrete states moved (50 and 100 samples)
+        assert not np.array_equal(got["sensor_bias"], start["sensor_bias"])
+        assert not np.array_equal(got["current_offset"], start["current_offset"])
+    else:
+        assert np.max(np.abs(got["thrust"])) > 0.0 and np.max(np.abs(got["windup"])) > 0.0

@@ -35,6 +35,10 @@ def make_state(p, rng, pos_err=0.5, head_err=0.1):
         "nu_hat": velocity - 0.05,
         "weights": rng.normal(0.0, 0.01, (n, n_rbf, 3)),
         "integrals": np.zeros((n, 4)),
+        "thrust": np.zeros((n, 3)),
+        "windup": np.zeros((n, 3)),
+        "sensor_bias": np.zeros((n, 6)),
+        "current_offset": np.zeros(2),
     }
 
 

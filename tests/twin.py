@@ -31,7 +31,8 @@ import numpy as np
 
 
 STATE_KEYS = ("pose", "velocity", "vsp_position", "vsp_velocity", "psi_d",
-              "nu_e", "nu_g", "nu_hat", "weights", "integrals")
+              "nu_e", "nu_g", "nu_hat", "weights", "integrals", "thrust", "windup",
+              "sensor_bias", "current_offset")
 
 
 # ---------------------------------------------------------------------------
@@ -100,10 +101,24 @@ def plant_f(nu, p):
     return (-c_nu - d_nu) / np.asarray(p.mass)
 
 
-def plant_f_in_current(nu, psi, p):
+def current_over_ground(s, p):
+    """V_c (earth frame): the constant p.current, or with a Gauss-Markov variation
+    max(V0 + dV, 0) [cos(beta0 + dbeta), sin(beta0 + dbeta)] from the state's offsets."""
+    std = np.asarray(getattr(p, "current_std", np.zeros(2)), float)
+    if not np.any(std > 0):
+        return np.asarray(getattr(p, "current", np.zeros(2)), float)
+    off = s["current_offset"]
+    speed = max(p.current_speed + off[0], 0.0)
+    beta = p.current_direction + off[1]
+    return np.array([speed * np.cos(beta), speed * np.sin(beta)])
+
+
+def plant_f_in_current(nu, psi, p, vc=None):
     """The plant's f in an irrotational current V_c (earth frame), written independently:
-    f = M^-1 (-C(nu_r) nu_r - D(nu_r) nu_r) + d/dt(R^T V_c), nu_r = nu - R^T [V_c, 0]."""
-    vc = np.asarray(getattr(p, "current", np.zeros(2)), float)
+    f = M^-1 (-C(nu_r) nu_r - D(nu_r) nu_r) + d/dt(R^T V_c), nu_r = nu - R^T [V_c, 0]
+    (d/dt taken with V_c held: the frame's turning only)."""
+    if vc is None:
+        vc = np.asarray(getattr(p, "current", np.zeros(2)), float)
     c, s = np.cos(psi), np.sin(psi)
     u_c = c * vc[0] + s * vc[1]  # R^T V_c
     v_c = -s * vc[0] + c * vc[1]
@@ -114,10 +129,81 @@ def plant_f_in_current(nu, psi, p):
     return plant_f(nu - nu_cur, p) + rotation
 
 
-def applied_force(mu, p):
-    """tau = clip(mu, -max_force, max_force) per axis (no limits: mu)."""
+def applied_force(mu, p, thrust=None):
+    """tau = clip(mu, -max_force, max_force) per axis (no limits: mu); with a thruster lag
+    (p.thrust_time_constant > 0) the clip of the thrusters' state ``thrust`` instead."""
     lim = np.asarray(getattr(p, "max_force", np.full(3, np.inf)), float)
+    if lag_on(p):
+        return np.clip(thrust, -lim, lim)
     return np.clip(mu, -lim, lim)
+
+
+def lag_on(p) -> bool:
+    return float(getattr(p, "thrust_time_constant", 0.0)) > 0.0
+
+
+def thrust_rate(mu, thrust, p):
+    """d tau_a/dt = clip((mu - tau_a)/T, -max_rate, max_rate) (first-order lag, rate limit)."""
+    if not lag_on(p):
+        return np.zeros_like(mu)
+    rate = np.asarray(p.max_rate, float)
+    return np.clip((mu - thrust) / p.thrust_time_constant, -rate, rate)
+
+
+def windup_rate(z2, delta, zeta, p):
+    """Auxiliary anti-windup system, per agent: zeta_dot = -K zeta + Delta (anti_windup 1);
+    with Chen, Ge and Ren's (2011) term (anti_windup 2): zeta_dot = -K zeta
+    - [(|z2.Delta| + |Delta|^2/2)/|zeta|^2] zeta + Delta for |zeta| >= sigma, the linear
+    part inside (flotilla's choice)."""
+    code = int(getattr(p, "anti_windup", 0))
+    if code == 0:
+        return np.zeros_like(zeta)
+    norm2 = np.sum(zeta ** 2, axis=1)
+    extra = np.where((code == 2) & (norm2 >= p.anti_windup_threshold ** 2),
+                     (np.abs(np.sum(z2 * delta, axis=1)) + 0.5 * np.sum(delta ** 2, axis=1))
+                     / np.where(norm2 > 0, norm2, 1.0), 0.0)
+    return -(p.anti_windup_gain + extra)[:, None] * zeta + delta
+
+
+def gaussian(seed, agent, sample, comp):
+    """Standard normal of the keyed stream (Box-Muller of two keyed uniforms)."""
+    u1 = _uniform(seed, agent, sample, 2 * comp)
+    u2 = _uniform(seed, agent, sample, 2 * comp + 1)
+    return np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(2.0 * np.pi * u2)
+
+
+def gauss_markov(x, t, t_new, rate, tau, std, draw):
+    """Exact first-order Gauss-Markov step of x (flat) at a new sample k = floor(t_new rate):
+    x = a x + sqrt(1 - a^2) std w_k, a = exp(-1/(rate tau)); ``draw(j, k)`` gives w_k of
+    component j. Unchanged when no new sample begins."""
+    k = int(np.floor(t_new * rate + 1e-6))
+    if k == int(np.floor(t * rate + 1e-6)):
+        return x
+    a = np.exp(-1.0 / (rate * tau))
+    out = x.copy()
+    for j in range(x.size):
+        if std[j] > 0:
+            out[j] = a * x[j] + np.sqrt(1.0 - a * a) * std[j] * draw(j, k)
+    return out
+
+
+def discrete_step(t, t_new, s, p):
+    """The sensors' bias and the current's variation from t to t_new (new dict)."""
+    s = dict(s)
+    bias_std = np.asarray(getattr(p, "bias_std", np.zeros(6)), float)
+    if np.any(bias_std > 0):
+        n = s["sensor_bias"].shape[0]
+        seed = int(p.sensor_seed)
+        s["sensor_bias"] = gauss_markov(
+            s["sensor_bias"].reshape(-1), t, t_new, p.sensor_rate, p.bias_time_constant,
+            np.tile(bias_std, n), lambda j, k: gaussian(seed, j // 6, k, 6 + j % 6)).reshape(n, 6)
+    cur_std = np.asarray(getattr(p, "current_std", np.zeros(2)), float)
+    if np.any(cur_std > 0):
+        seed = int(p.current_seed)
+        s["current_offset"] = gauss_markov(s["current_offset"], t, t_new, p.current_rate,
+                                           p.current_time_constant, cur_std,
+                                           lambda j, k: gaussian(seed, 0, k, 16 + j))
+    return s
 
 
 _MASK = (1 << 64) - 1
@@ -158,7 +244,8 @@ def measurement_noise(t_sample, n, p):
 
 def sensors_on(p) -> bool:
     return bool(np.any(np.asarray(getattr(p, "pose_std", np.zeros(3))) > 0)
-                or np.any(np.asarray(getattr(p, "velocity_std", np.zeros(3))) > 0))
+                or np.any(np.asarray(getattr(p, "velocity_std", np.zeros(3))) > 0)
+                or np.any(np.asarray(getattr(p, "bias_std", np.zeros(6))) > 0))
 
 
 def pose_rate(pose, nu):
@@ -408,6 +495,7 @@ def rhs(t, s, p, t_sample=None):
     pose, nu = pose_true, nu_true  # what the controller sees
     if sensors_on(p):
         noise = measurement_noise(t if t_sample is None else t_sample, pose.shape[0], p)
+        noise = noise + s["sensor_bias"]
         pose, nu = pose_true + noise[:, :3], nu_true + noise[:, 3:]
     psi = pose[:, 2]
 
@@ -430,16 +518,19 @@ def rhs(t, s, p, t_sample=None):
     # Levant differentiator (eq. 51)
     nu_f, nu_e_dot, nu_g_dot = levant(s["nu_e"], s["nu_g"], nu_c, p)
 
-    # step 2: neural control (eqs. 7, 50)
+    # step 2: neural control (eqs. 7, 50); with anti-windup the compensated z2 = e2 - zeta
     e2 = nu - nu_c
+    if int(getattr(p, "anti_windup", 0)) >= 1:
+        e2 = e2 - s["windup"]
     phi = rbf(nu, p)
     f_hat = nn_output(s["weights"], phi)
     mu = control_law(psi, f_hat, nu_f, z1, h, e2, p)
 
-    # plant (eq. 41) in the current, with the thrusters' limits; SPEM (eq. 53) with the
-    # applied force; weights (eq. 54), indexes (sec. 6)
-    f_true = plant_f_in_current(nu_true, pose_true[:, 2], p)
-    applied = applied_force(mu, p)
+    # plant (eq. 41) in the current, with the thrusters' limits and lag; SPEM (eq. 53) with
+    # the applied force; weights (eq. 54), indexes (sec. 6)
+    f_true = plant_f_in_current(nu_true, pose_true[:, 2], p, current_over_ground(s, p))
+    applied = applied_force(mu, p, s["thrust"])
+    delta = (applied - mu) / np.asarray(p.mass)
     chi = nu - s["nu_hat"]
     ds = {
         "pose": pose_rate(pose_true, nu_true),
@@ -452,6 +543,10 @@ def rhs(t, s, p, t_sample=None):
         "nu_hat": spem_rate(f_hat, applied, chi, p),
         "weights": weight_rate(s["weights"], phi, e2, chi, p),
         "integrals": integral_rates(t, e_true, f_true - f_hat),
+        "thrust": thrust_rate(mu, s["thrust"], p),
+        "windup": windup_rate(e2, delta, s["windup"], p),
+        "sensor_bias": np.zeros_like(s["sensor_bias"]),
+        "current_offset": np.zeros_like(s["current_offset"]),
     }
     out = {
         "tau": tau,
@@ -483,8 +578,8 @@ def rk4_step(t, s, dt, p):
     k2, _ = rhs(t + 0.5 * dt, _advance(s, k1, 0.5 * dt), p, t_sample=t)
     k3, _ = rhs(t + 0.5 * dt, _advance(s, k2, 0.5 * dt), p, t_sample=t)
     k4, _ = rhs(t + dt, _advance(s, k3, dt), p, t_sample=t)
-    return {k: s[k] + (dt / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-            for k in s}
+    new = {k: s[k] + (dt / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]) for k in s}
+    return discrete_step(t, t + dt, new, p)
 
 
 def simulate(s0, p, dt, n_steps):

@@ -1,5 +1,7 @@
 """The robustness study of docs/robustness.md: CNL-FC, CNL and NNL over seeded random initial
-draws, against the speed of a current across the path and against thrust limits.
+draws, against the speed of a current across the path, thrust limits (with and without the
+auxiliary anti-windup system), a thruster lag, navigation noise, and the planner gains that
+let the start-up survive real thrusters.
 
     python tools/robustness_study.py [--seeds 64] [--duration 200] [--out docs]
 
@@ -25,11 +27,41 @@ CURRENTS = [0.0, 0.25, 0.5, 0.75, 1.0]  # m/s, toward +y: across the path (+x)
 LIMITS = [math.inf, 5000.0, 2000.0, 1000.0, 500.0]  # N for surge and sway, N m for yaw
 
 
+#: Navigation noise at typical AUV levels (docs/robustness.md states the sources): a position
+#: fix of 0.5 m std and a heading of 1 degree from a USBL-aided INS, DVL velocity of 1 cm/s and
+#: a gyro yaw rate of 0.002 rad/s, sampled at 10 Hz; "biased" adds a Gauss-Markov drift of the
+#: position (1 m, 300 s) and the heading (0.5 degree, 300 s).
+TYPICAL = {"sensors.pose_std": [0.5, 0.5, 0.0175], "sensors.velocity_std": [0.01, 0.01, 0.002],
+           "sensors.rate": 10.0}
+BIASED = {**TYPICAL, "sensors.bias_std": [1.0, 1.0, 0.0087, 0.0, 0.0, 0.0],
+          "sensors.bias_time_constant": 300.0}
+NOISE = [("exact (the paper)", {}), ("typical", TYPICAL),
+         ("2 x typical", {k: [2 * x for x in v] if isinstance(v, list) else v
+                          for k, v in TYPICAL.items()}),
+         ("typical + bias", BIASED)]
+LAGS = [0.1, 0.5]  # s, thruster time constants at 5000 N / N m
+#: The gentler planner of "what it takes": (label, limit, keys).
+GENTLE = [("c1 = 0.01, 2000", 2000.0, {"planner.c1": 0.01}),
+          ("c1 = 0.01, 1000", 1000.0, {"planner.c1": 0.01}),
+          ("c1 = 0.01, 1000, anti-windup", 1000.0, {"planner.c1": 0.01,
+                                                    "actuator.anti_windup": "auxiliary"}),
+          ("c1 = 0.005, c2 = 0.3, 500", 500.0, {"planner.c1": 0.005, "planner.c2": 0.3})]
+
+
 def conditions():
     for v in CURRENTS:
         yield "current", v, {"current.speed": v, "current.direction": math.pi / 2}
     for lim in LIMITS[1:]:
         yield "limit", lim, {"actuator.max_force": [lim, lim, lim]}
+    for lim in LIMITS[1:]:
+        yield "limit_aw", lim, {"actuator.max_force": [lim, lim, lim],
+                                "actuator.anti_windup": "auxiliary"}
+    for label, keys in NOISE[1:]:
+        yield "noise", label, keys
+    for lag in LAGS:
+        yield "lag", lag, {"actuator.max_force": [5000.0] * 3, "actuator.time_constant": lag}
+    for label, lim, keys in GENTLE:
+        yield "gentle", label, {"actuator.max_force": [lim, lim, lim], **keys}
 
 
 def run(seeds: int, duration: float, methods) -> list[dict]:
@@ -66,19 +98,39 @@ def run(seeds: int, duration: float, methods) -> list[dict]:
                 "max_control": float(np.median([max(max(r) for r in m["max_control"])
                                                 for m in ms])),
                 "wall_s": wall})
-            print(f"{kind} {value:g} {method}: {len(done)}/{len(ms)} completed, "
+            print(f"{kind} {value} {method}: {len(done)}/{len(ms)} completed, "
                   f"IAE {rows[-1]['iae']}, failures {kinds}, {wall:.1f} s", flush=True)
     return rows
 
 
 def of_kind(rows, kind):
-    """The rows of one sweep; the unbounded-thrust point of the limit sweep is the still-water
-    run (current 0), which is the same run."""
+    """The rows of one sweep; the unbounded-thrust point of the limit sweeps and the exact
+    navigation of the noise sweep are the still-water run (current 0), which is the same
+    run (anti-windup without limits changes nothing: tests/test_ocean.py)."""
     out = [r for r in rows if r["kind"] == kind]
-    if kind == "limit":
-        out += [{**r, "kind": "limit", "value": math.inf} for r in rows
-                if r["kind"] == "current" and r["value"] == 0.0]
+    still = [r for r in rows if r["kind"] == "current" and r["value"] == 0.0]
+    if kind in ("limit", "limit_aw"):
+        out += [{**r, "kind": kind, "value": math.inf} for r in still]
+    if kind == "noise":
+        out = [{**r, "kind": kind, "value": NOISE[0][0]} for r in still] + out
+    if kind == "lag":
+        out = [{**r, "kind": kind, "value": 0.0} for r in rows
+               if r["kind"] == "limit" and r["value"] == 5000.0] + out
     return out
+
+
+LABELS = {"current": "current speed [m/s]", "limit": "thrust limit [N, N, N m]",
+          "limit_aw": "thrust limit [N, N, N m], anti-windup", "noise": "navigation noise",
+          "lag": "thruster lag T [s] at 5000", "gentle": "planner, thrust limit"}
+
+
+def _order(kind, values):
+    values = list(dict.fromkeys(values))  # one row per value, first seen first
+    if kind in ("limit", "limit_aw"):
+        return sorted(values, key=lambda v: -v)
+    if kind in ("current", "lag"):
+        return sorted(values)
+    return values  # as run
 
 
 def _fmt(x, digits=3):
@@ -86,10 +138,9 @@ def _fmt(x, digits=3):
 
 
 def table(rows, kind, methods) -> str:
-    label = {"current": "current speed [m/s]", "limit": "thrust limit [N, N, N m]"}[kind]
+    label = LABELS[kind]
     rows = of_kind(rows, kind)
-    values = sorted({r["value"] for r in rows},
-                    key=lambda v: (-v if kind == "limit" else v))
+    values = _order(kind, [r["value"] for r in rows])
     head = f"| {label} | " + " | ".join(f"{m}: completed, mean IAE e1" for m in methods) + " |"
     lines = [head, "| --- |" + " --- |" * len(methods)]
     for v in values:
@@ -100,8 +151,8 @@ def table(rows, kind, methods) -> str:
             cells.append(f"{r['completed']}/{r['runs']}, {_fmt(r['iae'])}"
                          + (f" ({fail}; median at {r['median_failure_time']:.0f} s)"
                             if fail else ""))
-        lines.append(f"| {'unbounded' if math.isinf(v) else f'{v:g}'} | " + " | ".join(cells)
-                     + " |")
+        name = v if isinstance(v, str) else ("unbounded" if math.isinf(v) else f"{v:g}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -113,20 +164,34 @@ def figures(rows, methods, out: Path) -> list[str]:
 
     out.mkdir(parents=True, exist_ok=True)
     names = []
-    for kind in ("current", "limit"):
+    for kind in ("current", "limit", "noise"):
         fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
         for m in methods:
-            rs = sorted((r for r in of_kind(rows, kind) if r["method"] == m),
-                        key=lambda r: r["value"])
-            xs = [r["value"] if not math.isinf(r["value"]) else 1e4 for r in rs]
+            rs = [r for r in of_kind(rows, kind) if r["method"] == m]
+            if kind != "noise":
+                rs = sorted(rs, key=lambda r: r["value"])
+            xs = ([r["value"] if not math.isinf(r["value"]) else 1e4 for r in rs]
+                  if kind != "noise" else list(range(len(rs))))
             a.plot(xs, [r["completed"] / r["runs"] for r in rs], "o-", label=m)
             b.plot(xs, [np.nan if r["iae"] is None else r["iae"] for r in rs], "o-", label=m)
-        xl = "current speed across the path [m/s]" if kind == "current" else \
-            "thrust limit per axis [N, N m] (1e4: unbounded)"
+        if kind == "limit":  # the anti-windup rows, dashed
+            for m in methods:
+                rs = sorted((r for r in of_kind(rows, "limit_aw") if r["method"] == m),
+                            key=lambda r: r["value"])
+                xs = [r["value"] if not math.isinf(r["value"]) else 1e4 for r in rs]
+                a.plot(xs, [r["completed"] / r["runs"] for r in rs], "x--",
+                       label=f"{m}, anti-windup")
+                b.plot(xs, [np.nan if r["iae"] is None else r["iae"] for r in rs], "x--",
+                       label=f"{m}, anti-windup")
+        xl = {"current": "current speed across the path [m/s]",
+              "limit": "thrust limit per axis [N, N m] (1e4: unbounded)",
+              "noise": "navigation noise"}[kind]
         for ax in (a, b):
             ax.set_xlabel(xl)
             if kind == "limit":
                 ax.set_xscale("log")
+            if kind == "noise":
+                ax.set_xticks(range(len(NOISE)), [n for n, _ in NOISE], fontsize=8)
         a.set_ylabel("fraction of runs completed")
         b.set_ylabel("mean tracking IAE, completed runs")
         a.legend()
@@ -159,7 +224,9 @@ def main() -> int:
         cmd=cmd.strip(), seeds=args.seeds, duration=args.duration, wall=wall / 60,
         version=flotilla.__version__, machine=platform.processor() or platform.machine(),
         date=time.strftime("%Y-%m-%d"), current=table(rows, "current", METHODS),
-        limit=table(rows, "limit", METHODS),
+        limit=table(rows, "limit", METHODS), limit_aw=table(rows, "limit_aw", METHODS),
+        noise=table(rows, "noise", METHODS), lag=table(rows, "lag", METHODS),
+        gentle=table(rows, "gentle", METHODS),
         figs="\n".join(f"![{n}](figures/{n})" for n in names))
     (out / "robustness.md.generated").write_text(text)
     print(f"wrote {out / 'robustness.md.generated'} and {len(names)} figures in {wall:.0f} s")
@@ -180,6 +247,22 @@ metrics only. "completed" counts the runs that ran to the end; the mean IAE is o
 ### Thrust limits (the same number for X and Y in N and for N in N m; no anti-windup)
 
 {limit}
+
+### Thrust limits with the auxiliary anti-windup system (`anti_windup = "auxiliary"`)
+
+{limit_aw}
+
+### Thruster lag (limits 5000 N, N, N m; T = 0: static saturation)
+
+{lag}
+
+### Navigation noise (levels in tools/robustness_study.py and the text)
+
+{noise}
+
+### What it takes to survive the start-up with real thrusters (a gentler planner)
+
+{gentle}
 
 {figs}
 """

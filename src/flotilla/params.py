@@ -66,6 +66,24 @@ class Params(NamedTuple):
     velocity_std: np.ndarray = np.zeros(3)
     sensor_rate: float = 100.0  #: noise samples per second (the scenario's rate, or 1/dt)
     sensor_seed: int = 0  #: key of the counter-based noise
+    #: (6,) stationary std of the Gauss-Markov bias of [eta, nu]; 0: none (vehicles.sensors)
+    bias_std: np.ndarray = np.zeros(6)
+    bias_time_constant: float = 100.0  #: correlation time of the bias, s
+    current_speed: float = 0.0  #: mean speed V of the current, m/s (ocean.current)
+    current_direction: float = 0.0  #: mean direction beta, rad
+    #: (2,) stationary std of the Gauss-Markov offsets of [V, beta], m/s, rad; 0: constant
+    current_std: np.ndarray = np.zeros(2)
+    current_time_constant: float = 600.0  #: correlation time of the current's variation, s
+    current_seed: int = 0  #: key of the current's variation
+    current_rate: float = 100.0  #: variation samples per second (1/dt: every step)
+    thrust_time_constant: float = 0.0  #: first-order thruster lag T, s; 0: none
+    #: (3,) limit on |d tau_a/dt|, N/s, N/s, N m/s; inf: none (needs T > 0)
+    max_rate: np.ndarray = np.full(3, np.inf)
+    #: 0: plain clipping; 1: the auxiliary system; 2: with Chen, Ge and Ren's nonlinear term
+    #: (control.anti_windup)
+    anti_windup: int = 0
+    anti_windup_gain: float = 1.0  #: K_zeta of the auxiliary system, 1/s
+    anti_windup_threshold: float = 1e-3  #: sigma of the auxiliary system, m/s
 
 
 class Watch(NamedTuple):

@@ -94,6 +94,9 @@ def _f(default, unit, doc, lo=None, hi=None, lo_open=False, hi_open=False):
     return Key("float", default, unit, doc, lo, hi, lo_open, hi_open)
 
 
+#: ``[actuator] anti_windup`` codes (Params.anti_windup; control.anti_windup).
+ANTI_WINDUP = {"none": 0, "auxiliary": 1, "chen": 2}
+
 POS = dict(lo=0.0, lo_open=True)
 NONNEG = dict(lo=0.0)
 
@@ -190,12 +193,31 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     lo=0.0, hi=5.0),
         "direction": _f(0.0, "rad", "direction beta the water flows toward, from +x",
                         lo=-10.0, hi=10.0),
+        "speed_std": _f(0.0, "m/s", "stationary std of the Gauss-Markov variation of the speed "
+                        "(0: constant)", lo=0.0, hi=5.0),
+        "direction_std": _f(0.0, "rad", "stationary std of the Gauss-Markov variation of the "
+                            "direction (0: constant)", lo=0.0, hi=10.0),
+        "time_constant": _f(600.0, "s", "correlation time of the variation", hi=1e7, **POS),
+        "seed": Key("int", 0, "", "key of the variation (a counter-based stream)", lo=0,
+                    hi=2**63 - 1),
     },
     "actuator": {
         "max_force": Key("vec", [math.inf] * 3, "N, N, N m",
                          "thrust limits [X, Y, N]: the applied force is the command clipped to "
                          "+-max_force (inf: no limit, the paper)", length=3, lo=0.0,
                          inf_ok=True),
+        "time_constant": _f(0.0, "s", "first-order thruster lag T (0: none; else >= "
+                            "simulation.dt)", lo=0.0, hi=1e4),
+        "max_rate": Key("vec", [math.inf] * 3, "N/s, N/s, N m/s",
+                        "limits on the rate of the thrusters' force (inf: none; needs "
+                        "time_constant > 0)", length=3, lo=0.0, lo_open=True, inf_ok=True),
+        "anti_windup": Key("str", "none", "", "'none' = plain clipping; 'auxiliary' = the "
+                           "first-order auxiliary system (Chen, Ge and Ren 2011) driven by "
+                           "applied - commanded; 'chen' = with their nonlinear term (stiff)",
+                           choices=tuple(ANTI_WINDUP)),
+        "anti_windup_gain": _f(1.0, "1/s", "K of the auxiliary system", hi=1e4, **POS),
+        "anti_windup_threshold": _f(1e-3, "m/s", "sigma, the ball of the 'chen' form", hi=1e3,
+                                    **POS),
     },
     "sensors": {
         "pose_std": Key("vec", [0.0, 0.0, 0.0], "m, m, rad",
@@ -208,6 +230,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    lo=0.0, hi=1e6),
         "seed": Key("int", 0, "", "key of the noise (a counter-based stream)", lo=0,
                     hi=2**63 - 1),
+        "bias_std": Key("vec", [0.0] * 6, "m, m, rad, m/s, m/s, rad/s",
+                        "stationary std of a Gauss-Markov bias on [x, y, psi, u, v, r] (0: none)",
+                        length=6, lo=0.0, hi=100.0),
+        "bias_time_constant": _f(100.0, "s", "correlation time of the bias", hi=1e7, **POS),
     },
     "rbf": {
         "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
@@ -391,7 +417,7 @@ class Scenario:
             pose_std=np.array(v["sensors"]["pose_std"], float),
             velocity_std=np.array(v["sensors"]["velocity_std"], float),
             sensor_rate=float(v["sensors"]["rate"] or 1.0 / v["simulation"]["dt"]),
-            sensor_seed=int(v["sensors"]["seed"]))
+            sensor_seed=int(v["sensors"]["seed"]), **_world_params(v))
         sim = v["simulation"]
         w = Watch(sim["stall_speed"], sim["stall_time"], sim["stall_ends_run"], sim["transient"],
                   sim["settle_band"], centres.min(axis=0), centres.max(axis=0))
@@ -407,6 +433,22 @@ class Scenario:
         p0 = (np.tile(np.array(self.values["reference"]["velocity"], float), (n, 1))
               if ini["vsp_velocity"] is None else np.array(ini["vsp_velocity"], float))
         return {"pose": pose, "velocity": vel, "vsp_position": q0, "vsp_velocity": p0}
+
+
+def _world_params(v: dict) -> dict:
+    """The Params fields of the variation of [current], the lag and anti-windup of
+    [actuator] and the bias of [sensors]."""
+    cu, ac, se = v["current"], v["actuator"], v["sensors"]
+    return dict(
+        bias_std=np.array(se["bias_std"], float), bias_time_constant=se["bias_time_constant"],
+        current_speed=cu["speed"], current_direction=cu["direction"],
+        current_std=np.array([cu["speed_std"], cu["direction_std"]], float),
+        current_time_constant=cu["time_constant"], current_seed=int(cu["seed"]),
+        current_rate=1.0 / v["simulation"]["dt"], thrust_time_constant=ac["time_constant"],
+        max_rate=np.array(ac["max_rate"], float),
+        anti_windup=ANTI_WINDUP[ac["anti_windup"]],
+        anti_windup_gain=ac["anti_windup_gain"],
+        anti_windup_threshold=ac["anti_windup_threshold"])
 
 
 def _toml_value(v) -> str:
@@ -546,6 +588,15 @@ def _vehicle_checks(ck: _Checker, v: dict) -> None:
     if v["sensors"]["rate"] * dt > 1.0 + 1e-9:
         ck.fail("sensors.rate", v["sensors"]["rate"],
                 f"0 (every step) or <= 1/simulation.dt = {1.0 / dt:g} Hz")
+    ac = v["actuator"]
+    if 0.0 < ac["time_constant"] < dt:
+        ck.fail("actuator.time_constant", ac["time_constant"],
+                f"0 (no lag) or >= simulation.dt = {dt:g} s (RK4 is unstable on the lag for "
+                "time_constant < dt / 2.785)")
+    if ac["time_constant"] == 0.0 and any(math.isfinite(r) for r in ac["max_rate"]):
+        ck.fail("actuator.max_rate", ac["max_rate"],
+                "inf on every axis unless actuator.time_constant > 0 (a rate limit needs the "
+                "thrusters' lag state)")
 
 
 def _cross_checks(ck: _Checker, v: dict, obstacles: list, data: dict) -> None:

@@ -18,7 +18,18 @@ nu_g            (N, 3)     Levant state (eq. 51)                            m/s^
 nu_hat          (N, 3)     SPEM estimate of nu (eq. 53)                     m/s, rad/s
 weights         (N, 3, P)  RBF weights W^T (eq. 54): row a = output axis a  m/s^2
 integrals       (N, 4)     [int|e1|, int t|e1|, int|e_f|, int t|e_f|] dt    see INTEGRALS
+thrust          (N, 3)     tau_a, the thrusters' state (lag; actuators)     N, N, N m
+windup          (N, 3)     zeta, the anti-windup auxiliary state            m/s, rad/s
+sensor_bias     (N, 6)     Gauss-Markov bias of [eta, nu] (sensors)         SI of each
+current_offset  (2,)       Gauss-Markov offsets [dV, dbeta] of the current  m/s, rad
 ==============  =========  ===============================================  ===========
+
+The last four fields are zero and untouched unless their scenario sections switch them on
+(``[actuator] time_constant``, ``anti_windup``, ``[sensors] bias_std``, ``[current]
+speed_std`` / ``direction_std``); they sit after the paper's fields, so the paper's offsets do
+not depend on them. ``thrust`` and ``windup`` are integrated with the rest of the vehicle
+block (RK4); ``sensor_bias`` and ``current_offset`` are discrete: held over a sample period
+and stepped exactly at its end (:mod:`flotilla.vehicles.sensors`, :mod:`flotilla.ocean.current`).
 
 The integrator works on one flat float64 vector in this field order; :func:`unpack` is the
 only place that knows the offsets and returns views (no copy), so writing into a
@@ -48,14 +59,19 @@ class State(NamedTuple):
     nu_hat: np.ndarray
     weights: np.ndarray
     integrals: np.ndarray
+    thrust: np.ndarray
+    windup: np.ndarray
+    sensor_bias: np.ndarray
+    current_offset: np.ndarray
 
 
 #: Integral columns of ``State.integrals`` (units m s, m s^2, m/s, m: the norms mix axes).
 INTEGRALS = ("tracking_iae", "tracking_itae", "learning_iae", "learning_itae")
 
 #: First rows of the fields of the vehicle block (NV, N) of a step, the per-agent state the
-#: RK4 stages carry: pose, nu, nu_e, nu_g, nu_hat (3 rows each), the integrals (4 rows).
-POSE, NU, NU_E, NU_G, NU_HAT, INTEG, NV = 0, 3, 6, 9, 12, 15, 19
+#: RK4 stages carry: pose, nu, nu_e, nu_g, nu_hat (3 rows each), the integrals (4 rows), the
+#: thrusters' state tau_a and the anti-windup state zeta (3 rows each).
+POSE, NU, NU_E, NU_G, NU_HAT, INTEG, THRUST, WINDUP, NV = 0, 3, 6, 9, 12, 15, 19, 22, 25
 #: Rows of the VSP block (5, N): q (2 rows), psi_d, p (2 rows). Rows VSP_Q..VSP_Q + 3 are
 #: eta_d = [q, psi_d]; in the block's derivative the same rows hold [p, psi_d_dot] = eta_d_dot
 #: and rows VSP_P..VSP_P + 2 hold tau.
@@ -65,7 +81,7 @@ VSP_Q, VSP_PSI, VSP_P, NVSP = 0, 2, 3, 5
 @jit
 def state_size(n, n_rbf):
     """Length of the flat state vector for n agents and n_rbf nodes."""
-    return n * (3 + 3 + 2 + 2 + 1 + 3 + 3 + 3 + 3 * n_rbf + 4)
+    return n * (3 + 3 + 2 + 2 + 1 + 3 + 3 + 3 + 3 * n_rbf + 4 + 3 + 3 + 6) + 2
 
 
 @jit
@@ -91,7 +107,16 @@ def unpack(x, n, n_rbf):
     weights = view(x[a:a + 3 * n_rbf * n], (n, 3, n_rbf))
     a += 3 * n_rbf * n
     integrals = view(x[a:a + 4 * n], (n, 4))
-    return State(pose, velocity, q, p, psi_d, nu_e, nu_g, nu_hat, weights, integrals)
+    a += 4 * n
+    thrust = view(x[a:a + 3 * n], (n, 3))
+    a += 3 * n
+    windup = view(x[a:a + 3 * n], (n, 3))
+    a += 3 * n
+    sensor_bias = view(x[a:a + 6 * n], (n, 6))
+    a += 6 * n
+    current_offset = x[a:a + 2]
+    return State(pose, velocity, q, p, psi_d, nu_e, nu_g, nu_hat, weights, integrals, thrust,
+                 windup, sensor_bias, current_offset)
 
 
 @jit
@@ -111,6 +136,8 @@ def load_vehicles(s, y):
             y[NU_E + a, i] = s.nu_e[i, a]
             y[NU_G + a, i] = s.nu_g[i, a]
             y[NU_HAT + a, i] = s.nu_hat[i, a]
+            y[THRUST + a, i] = s.thrust[i, a]
+            y[WINDUP + a, i] = s.windup[i, a]
         for a in range(4):
             y[INTEG + a, i] = s.integrals[i, a]
 
@@ -125,6 +152,8 @@ def store_vehicles(y, s):
             s.nu_e[i, a] = y[NU_E + a, i]
             s.nu_g[i, a] = y[NU_G + a, i]
             s.nu_hat[i, a] = y[NU_HAT + a, i]
+            s.thrust[i, a] = y[THRUST + a, i]
+            s.windup[i, a] = y[WINDUP + a, i]
         for a in range(4):
             s.integrals[i, a] = y[INTEG + a, i]
 
@@ -291,20 +320,36 @@ class EngineParams(NamedTuple):
     axis_r: np.ndarray
     use_cells: bool  #: N >= cell_min: cell list for the repulsion and the min distance
     current: np.ndarray  #: (2,) water velocity over ground, m/s (ocean.current)
-    use_current: bool  #: the current is not zero
+    use_current: bool  #: the current is not zero (or varies)
     max_force: np.ndarray  #: (3,) thrust limits, N, N, N m (vehicles.actuators)
-    use_limits: bool  #: some limit is finite
+    use_limits: bool  #: the applied force is not the command: some limit is finite, or a lag
     pose_std: np.ndarray  #: (3,) measurement noise (vehicles.sensors)
     velocity_std: np.ndarray  #: (3,)
     sensor_rate: float  #: noise samples per second
     sensor_seed: int
-    use_sensors: bool  #: some std is not zero
+    use_sensors: bool  #: some std (white or bias) is not zero
+    bias_std: np.ndarray  #: (6,) stationary std of the Gauss-Markov bias of [eta, nu]
+    bias_decay: float  #: a = exp(-1 / (rate T_b)), the bias's factor per sample
+    use_bias: bool  #: some bias_std is not zero
+    current_speed: float  #: mean V, m/s
+    current_direction: float  #: mean beta, rad
+    current_std: np.ndarray  #: (2,) stationary std of [dV, dbeta]
+    current_decay: float  #: exp(-1 / (rate T_c)), the variation's factor per sample
+    current_rate: float  #: variation samples per second
+    current_seed: int
+    use_variation: bool  #: the current varies (some current_std is not zero)
+    thrust_tau: float  #: thruster lag T, s
+    max_rate: np.ndarray  #: (3,) |d tau_a/dt| limits
+    use_lag: bool  #: T > 0: the thrusters' state tau_a is integrated
+    use_windup: bool  #: the anti-windup auxiliary system is on
+    windup_gain: float  #: K_zeta, 1/s
+    windup_threshold: float  #: sigma, m/s
+    windup_chen: bool  #: with Chen, Ge and Ren's nonlinear term (anti_windup = "chen")
 
 
 def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
     """The :class:`EngineParams` of ``p`` (Params). ``cell_min``: fleets this large use the
     cell list; ``separable=False`` forces the direct RBF form (tests)."""
-    from ..formation.reference import slot_offsets
     from ..learning.grid import grid_axes
 
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
@@ -317,7 +362,15 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
     mass = agents(p.mass)
     with np.errstate(divide="ignore", over="ignore"):  # a zero or tiny mass gives inf (diverges)
         inv_mass = f64(1.0 / mass)
-    return EngineParams(
+    return EngineParams(*_paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar,
+                                       cell_min, n), *_world_fields(p, f64))
+
+
+def _paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar, cell_min, n):
+    """The fields of the paper's closed loop."""
+    from ..formation.reference import slot_offsets
+
+    return (
         mass, inv_mass, agents(p.damp_lin), agents(p.damp_quad),
         slot_offsets(f64(p.offsets), float(p.ref_heading)), f64(p.ref_position),
         f64(p.ref_velocity), f64(p.obstacles).reshape(-1, 3),
@@ -327,14 +380,30 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
         float(p.k2), float(p.kc2), float(p.lev_ka), float(p.lev_kb), float(p.k3),
         float(p.kc3 * p.lx ** p.kr), float(p.composite * p.lx), float(p.lam), float(p.k4),
         float(p.rbf_width), f64(p.rbf_centres), axes is not None, f64(au), f64(av), f64(ar),
-        bool(n >= cell_min), f64(p.current), bool(np.any(np.asarray(p.current) != 0.0)),
-        f64(p.max_force), bool(np.any(np.isfinite(p.max_force))), f64(p.pose_std),
+        bool(n >= cell_min))
+
+
+def _world_fields(p, f64):
+    """The fields of the ocean, actuator and sensor sections (each off by default)."""
+    variation = bool(np.any(np.asarray(p.current_std) > 0.0))
+    lag = float(p.thrust_time_constant) > 0.0
+    bias = bool(np.any(np.asarray(p.bias_std) > 0.0))
+    return (
+        f64(p.current), bool(np.any(np.asarray(p.current) != 0.0) or variation),
+        f64(p.max_force), bool(np.any(np.isfinite(p.max_force)) or lag), f64(p.pose_std),
         f64(p.velocity_std), float(p.sensor_rate), int(p.sensor_seed),
-        bool(np.any(np.asarray(p.pose_std) > 0) or np.any(np.asarray(p.velocity_std) > 0)))
+        bool(np.any(np.asarray(p.pose_std) > 0) or np.any(np.asarray(p.velocity_std) > 0)
+             or bias),
+        f64(p.bias_std), float(np.exp(-1.0 / (p.sensor_rate * p.bias_time_constant))), bias,
+        float(p.current_speed), float(p.current_direction), f64(p.current_std),
+        float(np.exp(-1.0 / (p.current_rate * p.current_time_constant))),
+        float(p.current_rate), int(p.current_seed), variation,
+        float(p.thrust_time_constant), f64(p.max_rate), lag, bool(p.anti_windup >= 1),
+        float(p.anti_windup_gain), float(p.anti_windup_threshold), bool(p.anti_windup == 2))
 
 
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
            "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "KIND_NAMES",
-           "AXES", "CELL_MIN", "POSE", "NU", "NU_E", "NU_G", "NU_HAT", "INTEG", "NV", "VSP_Q",
+           "AXES", "CELL_MIN", "POSE", "NU", "NU_E", "NU_G", "NU_HAT", "INTEG", "THRUST", "WINDUP", "NV", "VSP_Q",
            "VSP_PSI", "VSP_P", "NVSP"]

@@ -23,7 +23,9 @@ import numpy as np
 from .. import faults as _faults
 from ..control.backstepping import control_input
 from ..control.funnel import funnel
+from ..ocean.current import initial_variation
 from ..vehicles.actuators import applied
+from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
 from ..vmath import jit
@@ -181,9 +183,12 @@ def _quiet_watch():
 
 def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
     """Flat state at t = 0: psi_d = heading of the VSP velocity, nu_e = nu_c(0), nu_g = 0,
-    nu_hat = nu(0), W = 0, integrals = 0."""
+    nu_hat = nu(0), W = 0, integrals = 0, tau_a = 0 (thrusters at rest), zeta = 0; the sensors'
+    bias and the current's variation drawn from their stationary laws (zero when off)."""
     n = p.offsets.shape[0]
     x, s = empty_state(n, p.rbf_centres.shape[0])
+    initial_bias(int(p.sensor_seed), np.asarray(p.bias_std, float), s.sensor_bias)
+    initial_variation(int(p.current_seed), np.asarray(p.current_std, float), s.current_offset)
     s.pose[:] = pose
     s.velocity[:] = velocity
     s.vsp_position[:] = vsp_position

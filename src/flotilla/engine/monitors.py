@@ -189,7 +189,8 @@ def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
             power += tau * s.velocity[i, a]
         if at_limit:
             mon.saturated_time[i] += dt
-        mon.control_energy[i] += abs(power) * dt
+        if dt > 0.0:  # a check without a step (t = 0, after a fault) adds nothing, NaN neither
+            mon.control_energy[i] += abs(power) * dt
 
 
 @jit

@@ -34,13 +34,15 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
                                   prediction_error, spem, weight_coefficients, weight_rate,
                                   weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
-from ..ocean.current import add_frame_rotation, body_current, relative_velocity
-from ..vehicles.actuators import applied, saturate
+from ..control.anti_windup import auxiliary_rate, compensated_virtual_control
+from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
+                             relative_velocity, step_variation)
+from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
-from ..vehicles.sensors import keep_inside, measure, measurement_noise
+from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
 from ..vmath import cos_sin, jit, jit_stage
-from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, VSP_P, VSP_PSI, VSP_Q,
-                     empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
+from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
+                     VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
 #: Sub-steps of a step re-integrated after it turned the state non-finite (engine.loop).
 SUBSTEPS = 16
@@ -87,6 +89,8 @@ class Work(NamedTuple):
     sin_m: np.ndarray  #: (N,)
     e_raw: np.ndarray  #: (3, N) measured error eta_m - eta_d
     e_m: np.ndarray  #: (3, N) the same kept inside the funnel: what the controller uses
+    nu_cz: np.ndarray  #: (3, N) nu_c + zeta (anti-windup: the law's e2 becomes z2)
+    current: np.ndarray  #: (2,) the current over ground held over the step (ocean.current)
 
 
 @jit
@@ -105,7 +109,7 @@ def new_work(ep, dt):
                 new_cells(n),
                 weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak),
                 z3.copy(), z3.copy(), z3.copy(), np.zeros((6, n)), z3.copy(), z3.copy(),
-                np.zeros(n), np.zeros(n), z3.copy(), z3.copy())
+                np.zeros(n), np.zeros(n), z3.copy(), z3.copy(), z3.copy(), ep.current.copy())
 
 
 @jit_stage
@@ -171,15 +175,16 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
            k[NU_G:NU_G + 3])  # eq. 51
     stage_features(s, nu_in, ep, ws)  # eq. 7
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
-    control_law(nu_in, ws.nu_c, ws.f_hat, nu_f, cos_in, sin_in, ws.z, ws.h_inv, ep.k2, ep.kc2,
+    nu_c = ws.nu_c
+    if ep.use_windup:  # the law's e2 becomes z2 = e2 - zeta (control.anti_windup)
+        compensated_virtual_control(ws.nu_c, y[WINDUP:WINDUP + 3], ws.nu_cz)
+        nu_c = ws.nu_cz
+    control_law(nu_in, nu_c, ws.f_hat, nu_f, cos_in, sin_in, ws.z, ws.h_inv, ep.k2, ep.kc2,
                 ep.kr, ws.e2, ws.acc)  # eq. 50
-    acc = ws.acc
-    if ep.use_limits:  # the thrusters apply sat(mu) (vehicles.actuators)
-        saturate(ws.acc, ep.mass, ep.inv_mass, ep.max_force, ws.acc_app)
-        acc = ws.acc_app
+    acc = thrusters(y, ep, ws, k)
     kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
     if ep.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
-        body_current(ep.current, ws.cos, ws.sin, ws.nu_cur)
+        body_current(ws.current, ws.cos, ws.sin, ws.nu_cur)
         relative_velocity(nu, ws.nu_cur, ws.nu_r)
         uncertainty(ws.nu_r, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
         add_frame_rotation(nu, ws.nu_cur, ws.f)
@@ -190,6 +195,26 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
     spem(ws.f_hat, acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
     learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
     index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
+
+
+@jit_stage
+def thrusters(y, ep, ws, k):
+    """M^-1 tau, the acceleration the thrusters apply for the command ws.acc = M^-1 mu
+    (vehicles.actuators): sat(tau_a) with a lag (tau_a_dot into k), sat(mu) with limits, mu
+    itself without; with anti-windup the auxiliary system's zeta_dot into k."""
+    acc = ws.acc
+    if ep.use_lag:
+        lag_rate(ws.acc, ep.mass, y[THRUST:THRUST + 3], ep.thrust_tau, ep.max_rate,
+                 k[THRUST:THRUST + 3])
+        saturate_thrust(y[THRUST:THRUST + 3], ep.inv_mass, ep.max_force, ws.acc_app)
+        acc = ws.acc_app
+    elif ep.use_limits:
+        saturate(ws.acc, ep.mass, ep.inv_mass, ep.max_force, ws.acc_app)
+        acc = ws.acc_app
+    if ep.use_windup:
+        auxiliary_rate(ws.e2, ws.acc, acc, y[WINDUP:WINDUP + 3], ep.windup_gain,
+                       ep.windup_threshold, ep.windup_chen, k[WINDUP:WINDUP + 3])
+    return acc
 
 
 #: The same body compiled as a called function, not inlined, for the measured inputs of
@@ -231,10 +256,35 @@ def evaluate(t, x, ep, ws):
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    if ep.use_sensors:  # the noise sample held from t on (vehicles.sensors)
+    held_inputs(t, s, ep, ws)
+    vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
+
+
+@jit
+def held_inputs(t, s, ep, ws):
+    """What is held over the step from t: the sensors' noise sample (white + the state's bias;
+    vehicles.sensors) and the current over ground (the state's variation; ocean.current)."""
+    if ep.use_sensors:
         measurement_noise(t, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
                           ws.noise)
-    vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
+        if ep.use_bias:
+            add_bias(s.sensor_bias, ws.noise)
+    if ep.use_variation:
+        current_velocity(ep.current_speed, ep.current_direction, s.current_offset, ws.current)
+
+
+@jit
+def step_discrete(t, t_new, s_old, s_new, ep):
+    """The discrete states from t to t_new into s_new: the sensors' bias and the current's
+    variation, stepped exactly when a new sample begins (else carried)."""
+    s_new.sensor_bias[:] = s_old.sensor_bias
+    s_new.current_offset[:] = s_old.current_offset
+    if ep.use_bias:
+        step_bias(t, t_new, ep.sensor_rate, ep.sensor_seed, ep.bias_std, ep.bias_decay,
+                  s_new.sensor_bias)
+    if ep.use_variation:
+        step_variation(t, t_new, ep.current_rate, ep.current_seed, ep.current_std,
+                       ep.current_decay, s_new.current_offset)
 
 
 @jit
@@ -260,13 +310,12 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
+    step_discrete(t, t_new, s_old, s_new, ep)
     # The first stage of the next step (needs every new VSP and vehicle value).
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     vsp_stage(first, t_new, ep, ws)
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    if ep.use_sensors:  # the noise sample held from t_new on
-        measurement_noise(t_new, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
-                          ws.noise)
+    held_inputs(t_new, s_new, ep, ws)
     vehicle_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
 
 
@@ -305,7 +354,7 @@ def rhs(t, x, ep):
     k = ws.kk[0]
     d = ws.dv[0]
     store_vehicles(k, ds)
-    store_vsps(d[VSP_Q:VSP_Q + 2], d[VSP_P:VSP_P + 2], d[VSP_PSI], ds)
+    store_vsps(d[VSP_Q:VSP_Q + 2], d[VSP_P:VSP_P + 2], d[VSP_PSI], ds)  # discrete states: 0
     weight_rate(s.weights, ws.phi[0], ws.g[0], ep.lam, ep.k4, ds.weights)
     m, _ = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     mu = np.empty((3, n))

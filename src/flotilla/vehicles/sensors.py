@@ -13,6 +13,18 @@ component): splitmix64 (Steele, Lea and Flood, OOPSLA 2014) of a combination of 
 only on its seed and on time, never on how the work is chunked, batched or resumed: no
 generator state is carried (the step count is the counter).
 
+Optional Gauss-Markov bias (``bias_std``, ``bias_time_constant`` T_b): each of the six
+components carries a first-order Gauss-Markov (Ornstein-Uhlenbeck) bias b, added to the white
+noise. It is stepped exactly at every new sample k (period Delta = 1 / rate):
+
+    b_k = a b_{k-1} + sqrt(1 - a^2) sigma_b w_k,   a = exp(-Delta / T_b),   w_k ~ N(0, 1)
+
+(the exact discretisation of b_dot = -b / T_b + sqrt(2 / T_b) sigma_b white noise), with b_0
+drawn from the stationary law N(0, sigma_b^2), so the bias has std sigma_b and correlation
+time T_b from the start. w_k comes from the same keyed stream (components 6-11), and b is part
+of the state (``State.sensor_bias``), so checkpoints carry it and a resumed run goes on with
+the same numbers.
+
 The controller's funnel transformation z1 = atanh(e1/m) is defined only inside the funnel. A
 measured error that reaches the wall while the true error is inside (or not) is clipped to
 (1 - MEASURED_MARGIN) m before the controller uses it, so the control stays finite; the time
@@ -74,13 +86,44 @@ def sample_index(t, rate):
 
 @jit
 def measurement_noise(t, rate, seed, pose_std, velocity_std, noise):
-    """The noise held at t into ``noise`` (6, N): rows 0-2 pose, 3-5 velocity."""
+    """The white noise held at t into ``noise`` (6, N): rows 0-2 pose, 3-5 velocity."""
     k = sample_index(t, rate)
     for i in range(noise.shape[1]):
         for a in range(3):
             noise[a, i] = pose_std[a] * gaussian(seed, i, k, a) if pose_std[a] > 0.0 else 0.0
             noise[3 + a, i] = (velocity_std[a] * gaussian(seed, i, k, 3 + a)
                                if velocity_std[a] > 0.0 else 0.0)
+
+
+@jit
+def add_bias(bias, noise):
+    """noise += b, the Gauss-Markov bias ``bias`` (N, 6) of the state, into ``noise`` (6, N)."""
+    for c in range(6):
+        for i in range(noise.shape[1]):
+            noise[c, i] += bias[i, c]
+
+
+@jit
+def initial_bias(seed, bias_std, bias):
+    """b_0 ~ N(0, sigma_b^2) (stationary) into ``bias`` (N, 6), sample 0 of the stream."""
+    for i in range(bias.shape[0]):
+        for c in range(6):
+            bias[i, c] = bias_std[c] * gaussian(seed, i, 0, 6 + c) if bias_std[c] > 0.0 else 0.0
+
+
+@jit
+def step_bias(t, t_new, rate, seed, bias_std, decay, bias):
+    """b_k = a b_{k-1} + sqrt(1 - a^2) sigma_b w_k in place on ``bias`` (N, 6) when a new
+    sample k begins in (t, t_new] (at most one: rate <= 1/dt); a = ``decay``."""
+    k = sample_index(t_new, rate)
+    if k == sample_index(t, rate):
+        return
+    gain = np.sqrt(1.0 - decay * decay)
+    for i in range(bias.shape[0]):
+        for c in range(6):
+            if bias_std[c] > 0.0:
+                bias[i, c] = decay * bias[i, c] + gain * bias_std[c] * gaussian(seed, i, k,
+                                                                                 6 + c)
 
 
 @jit
@@ -111,5 +154,5 @@ def keep_inside(e, m, e_out):
     return clipped
 
 
-__all__ = ["splitmix64", "uniform", "gaussian", "sample_index", "measurement_noise", "measure",
-           "keep_inside", "MEASURED_MARGIN"]
+__all__ = ["splitmix64", "uniform", "gaussian", "sample_index", "measurement_noise", "add_bias",
+           "initial_bias", "step_bias", "measure", "keep_inside", "MEASURED_MARGIN"]

@@ -26,12 +26,16 @@ HORIZON = {"paper": 160.0, "survey4": 500.0, "fleet100": 100.0}
 
 @pytest.mark.parametrize("name", ["paper", "survey4", "fleet100"])
 def test_a_bundled_scenario_runs_quietly(name):
-    """Each runs to its horizon without a warning, the formation's repulsion acts (some VSP
-    comes within R_s of an obstacle), and no AUV enters a disc."""
+    """Each runs to its horizon without a warning but the recorded collisions, the
+    formation's repulsion acts (some VSP comes within R_s of an obstacle), and no AUV enters
+    a disc. The paper's printed planner lets hulls overlap at start-up (the AUVs lag their
+    VSPs; docs/model.md, "Failure events"): each overlap is one warning line."""
     s = flotilla.load_scenario(name)
     r = flotilla.simulate(s.with_value("simulation.duration", HORIZON[name]))
     assert r.status == "completed", r.failure
-    assert r.metrics["warnings"] == []
+    others = [w for w in r.metrics["warnings"] if not w.startswith("collision: ")]
+    assert others == []
+    assert len(r.metrics["warnings"]) == len(r.metrics["collisions"])
     assert r.metrics["obstacle_windows"]  # it did meet an obstacle
     d = r.metrics["min_distance_to_obstacle_centre"]
     passed = [k for k, (x, o) in enumerate(zip(d, s.obstacles)) if x < o[2] + 10.0]

@@ -16,7 +16,8 @@ def test_the_bundled_paper_run_is_quiet(short_paper):
     is still in metrics.json, and the time after the transient decides."""
     r = flotilla.simulate(short_paper.with_value("simulation.duration", 20.0))
     m = r.metrics
-    assert m["warnings"] == []
+    # the only warnings are the recorded hull overlaps (docs/model.md, "Failure events")
+    assert [w for w in m["warnings"] if not w.startswith("collision: ")] == []
     assert max(m["rbf_grid_exit_time"]) > 0.5  # the excursion is recorded ...
     # after the transient only brief excursions (agents 2 and 5 at their close pass, 13.7 s)
     assert max(m["rbf_grid_exit_time_after_transient"]) < 1.0
@@ -61,8 +62,11 @@ def test_batch_warnings_are_grouped_by_kind(tmp_path, capsys):
         f"after the transient (seeds 4, 9; see {tmp_path / 'b' / 'metrics.json'})",
         f"warning: paper x3: 1 of 3 runs: VSP of agent 2 stalled from t = N s (seeds 4; "
         f"see {tmp_path / 'b' / 'metrics.json'})"]
-    assert main(argv) == 0  # and a real batch of the quiet paper scenario prints none
-    assert "warning" not in capsys.readouterr().err
+    assert main(argv) == 0  # a real batch of the paper prints only its collisions, one line
+    err = capsys.readouterr().err.splitlines()
+    assert [w for w in err if w.startswith("warning")] == [w for w in err if "collision" in w]
+    assert len([w for w in err if "collision" in w]) == 1
+    assert " of 3 runs: collision" in err[0] and "10 of 3" not in err[0]
 
 
 @pytest.mark.parametrize("argv,made", [

@@ -486,7 +486,8 @@ def _repulsion(q, attraction, remedy, gain=1.0, angle=0.2, q_slot=None, p_slot=N
     for i in range(n):
         out[i] = obstacle_repulsion(q[i, 0], q[i, 1], q_slot[i, 0], q_slot[i, 1], p_slot[i, 0],
                                     p_slot[i, 1], attraction[i, 0], attraction[i, 1], OBSTACLES,
-                                    K_REP, R_SAFE, bool(remedy), gain, cos_on)
+                                    K_REP, R_SAFE, bool(remedy), gain, cos_on, 0.0, 0.0,
+                                    np.zeros((len(OBSTACLES), 2)), False, 0.0)
     return out
 
 

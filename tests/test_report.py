@@ -159,9 +159,24 @@ def _agreement(metrics, start):
 
 
 def test_two_hull_radii_apart_agrees():
+    """Results without ``collisions`` (written before the check existed) are judged by the
+    minimum distance against two default hull radii (2 x 1.6 m)."""
     metrics = _crafted()
-    metrics["CNL-FC"]["min_inter_agent_distance"] = 2.01
+    metrics["CNL-FC"].pop("collisions", None)
+    metrics["CNL-FC"]["min_inter_agent_distance"] = 3.21
     assert _agreement(metrics, "min distance between AUVs") == "agrees"
+    metrics["CNL-FC"]["min_inter_agent_distance"] = 3.19
+    assert _agreement(metrics, "min distance between AUVs") == "DISAGREES"
+
+
+def test_recorded_collisions_disagree_with_never_collide():
+    metrics = _crafted()
+    metrics["CNL-FC"]["hull_radius"] = [1.6] * N
+    metrics["CNL-FC"]["collisions"] = []
+    assert _agreement(metrics, "min distance between AUVs") == "agrees"
+    metrics["CNL-FC"]["collisions"] = [{"agents": [2, 5], "time": 12.9, "distance": 0.35,
+                                        "least_distance_time": 13.7, "end_time": 14.9}]
+    assert _agreement(metrics, "min distance between AUVs") == "DISAGREES"
 
 
 def test_numbers_at_the_paper_values_all_agree():

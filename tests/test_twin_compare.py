@@ -75,8 +75,8 @@ dt = 0.01
 
 [reference]
 position = [0.0, 0.0]
-velocity = [0.8, 0.5]
 heading = 0.4
+speed = 0.9433981132056603
 
 [formation]
 offsets = [[12.0, 0.0], [-6.0, 9.0], [-6.0, -9.0]]
@@ -135,6 +135,30 @@ SMALL_FLEET_DRIFT = (SMALL_FLEET + "\n[current]\nspeed = 0.6\ndirection = 2.0\n"
                      "\n[actuator]\nmax_force = [300.0, 200.0, 40.0]\nanti_windup = \"chen\"\n"
                      "anti_windup_threshold = 0.05\n\n[sensors]\npose_std = [0.5, 0.4, 0.05]\nrate = 50.0\nseed = 11\n"
                      "bias_std = [0.3, 0.2, 0.02, 0.05, 0.04, 0.01]\nbias_time_constant = 0.1\n")
+
+# ... and obstacles that move (one at a constant velocity, one along waypoints), with the
+# braking term of Ge and Cui.
+SMALL_FLEET_MOVING = (SMALL_FLEET.replace(
+    "center = [60.0, 40.0]\nradius = 8.0\n",
+    "center = [60.0, 40.0]\nradius = 8.0\nvelocity = [-0.3, 0.2]\n").replace(
+    "center = [20.0, 30.0]\nradius = 5.0\n",
+    "radius = 5.0\npath = [[20.0, 30.0], [26.0, 22.0], [40.0, 25.0]]\nspeed = 1.5\n")
+    .replace("[planner]\n", "[planner]\nmoving_obstacle_term = \"ge_cui\"\nmax_deceleration = 0.3\n"))
+
+# ... on a circle, with a formation change blending during the compared times.
+SMALL_FLEET_CIRCLE = (SMALL_FLEET.replace(
+    "position = [0.0, 0.0]\nheading = 0.4\nspeed = 0.9433981132056603\n",
+    "kind = \"circle\"\ncenter = [10.0, 40.0]\nradius = 45.0\nstart_angle = -1.8\n"
+    "speed = 1.2\n")
+    + "\n[[formation.change]]\ntime = 4.0\noffsets = [[14.0, 0.0], [0.0, 7.0], [0.0, -7.0]]\n"
+    "blend_time = 30.0\n")
+
+# ... on a lawnmower with clothoid transitions, without the feed-forward.
+SMALL_FLEET_MOWER = (SMALL_FLEET.replace(
+    "position = [0.0, 0.0]\nheading = 0.4\nspeed = 0.9433981132056603\n",
+    "kind = \"lawnmower\"\norigin = [-8.0, -6.0]\nheading = 0.4\nleg_length = 12.0\n"
+    "spacing = 40.0\nlegs = 3\ntransition_length = 6.0\ntransition_shape = \"clothoid\"\n"
+    "speed = 1.0\n").replace("[planner]\n", "[planner]\nfeedforward = false\n"))
 
 # ... and a heterogeneous fleet: every agent its own M and damping (the controller knows
 # each agent's own M).
@@ -229,7 +253,7 @@ def random_state(p, t, rng):
     # agent repulsion: agent 1 close to agent 0
     q[1] = q[0] + rng.uniform(1.0, 4.5) * _unit(rng.uniform(-np.pi, np.pi))
 
-    obstacles = np.asarray(p.obstacles)
+    obstacles = twin.obstacles_at(t, p)[0]  # where they are at t (they may move)
 
     def near_obstacle(i, face_in, att_in):
         """Put VSP i 0.5..4.5 m outside a random obstacle. The remedy acts (w > 0) only if
@@ -302,10 +326,11 @@ def branches(t, s, p):
     q, v = s["vsp_position"], s["vsp_velocity"]
     d_pair = np.linalg.norm(q[:, None] - q[None], axis=-1)
     np.fill_diagonal(d_pair, np.inf)
-    _, _, d, n_hat, active = twin.obstacle_geometry(q, p)
+    p_t = p._replace(obstacles=twin.obstacles_at(t, p)[0])
+    _, _, d, n_hat, active = twin.obstacle_geometry(q, p_t)
     q_slot, p_slot = twin.reference_slots(t, p)
     a = twin.attraction(q, v, q_slot, p_slot, p)
-    wt = twin.saddle_tangent(q, q_slot, p_slot, a, n_hat, active, p)
+    wt = twin.saddle_tangent(q, q_slot, p_slot, a, n_hat, active, p_t)
     w = np.linalg.norm(wt, axis=-1)  # |w t_hat| = w
     for arr in (d_pair, d):  # no exact boundary points
         assert not np.any(np.abs(arr - p.r_safe) < 1e-6)
@@ -375,7 +400,10 @@ CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-sensors", SMALL_FLEET_SENSORS, 5, (0.0, 20.0)),
          ("small-hetero", SMALL_FLEET_HETERO, 5, (0.0, 20.0)),
          ("small-lag", SMALL_FLEET_LAG, 5, (0.0, 20.0)),
-         ("small-drift", SMALL_FLEET_DRIFT, 5, (0.0, 20.0))]
+         ("small-drift", SMALL_FLEET_DRIFT, 5, (0.0, 20.0)),
+         ("small-moving", SMALL_FLEET_MOVING, 5, (0.0, 20.0)),
+         ("small-circle", SMALL_FLEET_CIRCLE, 5, (0.0, 20.0)),
+         ("small-mower", SMALL_FLEET_MOWER, 5, (0.0, 30.0))]
 
 
 @pytest.fixture(scope="module")
@@ -619,14 +647,36 @@ def test_the_drift_case_exercises_both_branches_of_chens_system(base_params):
     assert inside > 0 and outside > 0
 
 
-@pytest.mark.parametrize("name", ["small-lag", "small-drift"])
+def test_the_moving_case_exercises_the_moving_discs_and_the_braking_term(base_params):
+    """At the compared states the obstacles are away from their t = 0 centres, and the
+    braking term changes tau of the VSP near an obstacle (agent 2) in some states."""
+    p = base_params["small-moving"]
+    ep = prepare(p)
+    assert ep.use_moving and ep.braking
+    rng = np.random.default_rng([20240531, 0, len("small-moving")])
+    changed = 0
+    for _ in range(5):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        assert np.all(np.abs(twin.obstacles_at(t, p)[0][:, :2] - p.obstacles[:, :2]) > 0)
+        a = rhs(t, x, ep)[1].tau
+        b = rhs(t, x, prepare(p._replace(moving_obstacle_term=0)))[1].tau
+        changed += int(np.any(a[2] != b[2]))
+        np.testing.assert_array_equal(a[:2], b[:2])
+    assert changed > 0
+
+
+@pytest.mark.parametrize("name", ["small-lag", "small-drift", "small-moving", "small-circle",
+                                  "small-mower"])
 def test_short_run_with_the_world_on_matches_twin(base_params, name):
     """100 RK4 steps of the compiled loop against twin.simulate with the lag, the rate limit,
     the anti-windup system, the varying current and the biased, sampled sensors: the
     discrete states (bias, current offsets) step at the same samples, bit for bit in their
     draws; everything else to the round-off bound of the paper's run (1e-10 with the floor)."""
     # Chen's nonlinear term is stiff (control.anti_windup): the run uses the linear form.
-    sc = flotilla.parse_scenario({"small-lag": SMALL_FLEET_LAG,
+    sc = flotilla.parse_scenario({"small-lag": SMALL_FLEET_LAG, "small-moving": SMALL_FLEET_MOVING,
+                                  "small-circle": SMALL_FLEET_CIRCLE,
+                                  "small-mower": SMALL_FLEET_MOWER,
                                   "small-drift": SMALL_FLEET_DRIFT.replace('"chen"',
                                                                            '"auxiliary"')}[name])
     p, w = sc.params()
@@ -644,5 +694,5 @@ def test_short_run_with_the_world_on_matches_twin(base_params, name):
     if name == "small-drift":  # the discrete states moved (50 and 100 samples)
         assert not np.array_equal(got["sensor_bias"], start["sensor_bias"])
         assert not np.array_equal(got["current_offset"], start["current_offset"])
-    else:
+    elif name == "small-lag":
         assert np.max(np.abs(got["thrust"])) > 0.0 and np.max(np.abs(got["windup"])) > 0.0

@@ -16,7 +16,7 @@ from flotilla.scenario import PAPER_OFFSETS, SCHEMA, from_dict, random_initial_p
 SECTIONS = ("simulation, reference, formation, initial, vehicle, planner, funnel, controller, "
             "differentiator, learning, current, actuator, sensors, rbf, obstacle")
 SIM_KEYS = ("duration, dt, method, save_interval, transient, settle_band, stall_speed, "
-            "stall_time, stall_ends_run, checkpoint_interval")
+            "stall_time, stall_ends_run, checkpoint_interval, collision_ends_run")
 #: Two agents and no obstacles: small scenarios whose initial state is easy to place.
 TWO = "[formation]\noffsets = [[30.0, 0.0], [10.0, -20.0]]\n"
 TWO_FREE = "obstacle = []\n" + TWO
@@ -177,8 +177,8 @@ CASES = [
      "obstacle[0].center = None: required: an array of 2 finite numbers"),
     ("obstacle-unknown-key", "[[obstacle]]\ncentre = [500.0, 150.0]\nradius = 40.0\n",
      "obstacle[0].centre", [500.0, 150.0],
-     "not a key of [[obstacle]]; keys are center, radius (did you mean 'center'?)",
-     "obstacle[0].centre = [500.0, 150.0]: not a key of [[obstacle]]; keys are center, radius "
+     "not a key of [[obstacle]]; keys are center, velocity, path, speed, radius (did you mean 'center'?)",
+     "obstacle[0].centre = [500.0, 150.0]: not a key of [[obstacle]]; keys are center, velocity, path, speed, radius "
      "(did you mean 'center'?)"),
     ("obstacle-as-single-table", "[obstacle]\ncenter = [500.0, 150.0]\nradius = 40.0\n",
      "obstacle", {"center": [500.0, 150.0], "radius": 40.0},

@@ -262,13 +262,88 @@ def velocity_rate(f, mu, p):
 # Formation planning (eqs. 42-47)
 # ---------------------------------------------------------------------------
 
+def general_slots(p) -> bool:
+    return (getattr(p, "path", None) is not None
+            or np.asarray(getattr(p, "change_times", np.zeros(0))).size > 0)
+
+
+def path_trp(t, p):
+    """TRP on p.path (a table of pieces of cubic curvature in arc length, read as data):
+    (q_r, v_r, a_r, psi, psi_dot, psi_ddot). Inside a piece the heading is the integral of
+    the curvature polynomial (np.polyint) and the position the integral of [cos, sin] of it
+    by adaptive quadrature (scipy.integrate.quad): independent of the engine's closed forms
+    and Gauss-Legendre rule."""
+    from scipy.integrate import quad
+
+    tab, speed = p.path, float(p.path_speed)
+    s = speed * t
+    if s < tab.s0[0]:
+        psi = tab.psi0[0]
+        u = np.array([np.cos(psi), np.sin(psi)])
+        return (np.array([tab.x0[0], tab.y0[0]]) + (s - tab.s0[0]) * u, speed * u,
+                np.zeros(2), psi, 0.0, 0.0)
+    i = int(np.searchsorted(tab.s0, s, side="right")) - 1
+    sigma = s - tab.s0[i]
+    kpoly = np.array([tab.k3[i], tab.k2[i], tab.k1[i], tab.k0[i]])  # highest power first
+    heading = np.polyint(kpoly, k=tab.psi0[i])
+    x = tab.x0[i] + quad(lambda z: np.cos(np.polyval(heading, z)), 0.0, sigma,
+                         epsabs=1e-13, epsrel=1e-13, limit=200)[0]
+    y = tab.y0[i] + quad(lambda z: np.sin(np.polyval(heading, z)), 0.0, sigma,
+                         epsabs=1e-13, epsrel=1e-13, limit=200)[0]
+    psi = np.polyval(heading, sigma)
+    k, dk = np.polyval(kpoly, sigma), np.polyval(np.polyder(kpoly), sigma)
+    u, nrm = np.array([np.cos(psi), np.sin(psi)]), np.array([-np.sin(psi), np.cos(psi)])
+    return np.array([x, y]), speed * u, speed ** 2 * k * nrm, psi, speed * k, speed ** 2 * dk
+
+
+def formation_shape(t, p):
+    """l(t), l'(t), l''(t) (N,2): the offsets, each change blending from the shape before it
+    by the quintic smoothstep b(u) = 6u^5 - 15u^4 + 10u^3 (np.polyval, np.polyder)."""
+    smooth = np.array([6.0, -15.0, 10.0, 0.0, 0.0, 0.0])
+    l = np.asarray(p.offsets, float).copy()
+    d1, d2 = np.zeros_like(l), np.zeros_like(l)
+    for tc, tb, new in zip(np.asarray(p.change_times), np.asarray(p.change_blend),
+                           np.asarray(p.change_offsets)):
+        if t < tc:
+            break
+        u = min((t - tc) / tb, 1.0)
+        jump = new - l
+        d1 = np.polyval(np.polyder(smooth), u) / tb * jump if u < 1.0 else np.zeros_like(l)
+        d2 = np.polyval(np.polyder(smooth, 2), u) / tb ** 2 * jump if u < 1.0 else 0 * l
+        l = l + np.polyval(smooth, u) * jump
+    return l, d1, d2
+
+
+def slots(t, p):
+    """Slots (N,2) q_ri, p_ri and their accelerations a_ri: on the paper's straight line
+    q_r + R(psi_r) l, p_r, 0 (eq. 42); on a curved path or through a formation change, with
+    R = R(psi(t)) and l = l(t): q = q_r + R l, p = v_r + d/dt(R l), a = a_r + d2/dt2(R l),
+    d/dt(R l) = R l' + psi_dot R' l with R' = dR/dpsi, and
+    d2/dt2(R l) = R l'' + 2 psi_dot R' l' + psi_ddot R' l - psi_dot^2 R l."""
+    if not general_slots(p):
+        q_r = np.asarray(p.ref_position) + np.asarray(p.ref_velocity) * t
+        offsets = np.asarray(p.offsets, dtype=float)
+        q_ri = q_r + offsets @ rot2(p.ref_heading).T
+        p_ri = np.broadcast_to(np.asarray(p.ref_velocity, dtype=float), offsets.shape).copy()
+        return q_ri, p_ri, np.zeros_like(q_ri)
+    if getattr(p, "path", None) is not None:
+        q_r, v_r, a_r, psi, w, wd = path_trp(t, p)
+    else:
+        q_r = np.asarray(p.ref_position) + np.asarray(p.ref_velocity) * t
+        v_r, a_r, psi, w, wd = np.asarray(p.ref_velocity, float), np.zeros(2), \
+            float(p.ref_heading), 0.0, 0.0
+    l, d1, d2 = formation_shape(t, p)
+    R = rot2(psi)
+    dR = np.array([[-np.sin(psi), -np.cos(psi)], [np.cos(psi), -np.sin(psi)]])
+    q = q_r + l @ R.T
+    v = v_r + d1 @ R.T + w * (l @ dR.T)
+    a = a_r + d2 @ R.T + 2.0 * w * (d1 @ dR.T) + wd * (l @ dR.T) - w * w * (l @ R.T)
+    return q, v, a
+
+
 def reference_slots(t, p):
-    """Slots q_ri = q_r + R(psi_r) l_i, p_ri = p_r (R_dot = 0), eq. 42."""
-    q_r = np.asarray(p.ref_position) + np.asarray(p.ref_velocity) * t
-    offsets = np.asarray(p.offsets, dtype=float)
-    q_ri = q_r + offsets @ rot2(p.ref_heading).T
-    p_ri = np.broadcast_to(np.asarray(p.ref_velocity, dtype=float),
-                           offsets.shape).copy()
+    """Slots q_ri and their velocities p_ri (eq. 42; :func:`slots`)."""
+    q_ri, p_ri, _ = slots(t, p)
     return q_ri, p_ri
 
 
@@ -288,6 +363,36 @@ def agent_repulsion(q, p):
     d_safe = np.where(active, d, 1.0)
     gain = np.where(active, 0.5 * p.k_rep / d_safe ** 3, 0.0)
     return np.sum(gain[:, :, None] * diff, axis=1)
+
+
+def obstacles_at(t, p):
+    """Moving obstacles (K,3) centres and radii and (K,2) velocities at time t: linear
+    interpolation of the waypoints in time (np.interp), then the last waypoint plus the
+    constant velocity. Fixed obstacles: p.obstacles and zero velocity."""
+    obs = np.asarray(p.obstacles, dtype=float).reshape(-1, 3).copy()
+    wp = getattr(p, "obstacle_waypoints", None)
+    if wp is None:
+        return obs, np.zeros((obs.shape[0], 2))
+    vel = np.zeros((obs.shape[0], 2))
+    for k in range(obs.shape[0]):
+        n = int(p.obstacle_points[k])
+        times, pts = np.asarray(p.obstacle_times[k, :n]), np.asarray(wp[k, :n])
+        if n > 1 and t < times[-1]:
+            m = int(np.searchsorted(times, t, side="right")) - 1
+            vel[k] = (pts[m + 1] - pts[m]) / (times[m + 1] - times[m])
+            obs[k, :2] = [np.interp(t, times, pts[:, 0]), np.interp(t, times, pts[:, 1])]
+        else:
+            vel[k] = p.obstacle_velocity[k]
+            obs[k, :2] = pts[-1] + vel[k] * (t - times[-1])
+    return obs, vel
+
+
+def braked_distance(d, n, pv, w, p):
+    """Ge and Cui's (2002) braking term as flotilla states it: for an approaching VSP
+    (v_RO = -(p_i - w_k).n_ik > 0) the distance is max(d - v_RO^2/(2 a_max), d/10)."""
+    v_ro = -np.sum((pv[:, None, :] - w[None, :, :]) * n, axis=-1)
+    rho_m = np.where(v_ro > 0.0, v_ro ** 2 / (2.0 * p.max_deceleration), 0.0)
+    return np.where(d > 0.0, np.maximum(d - rho_m, 0.1 * d), d)
 
 
 def obstacle_geometry(q, p):
@@ -362,9 +467,13 @@ def saddle_tangent(q, q_ri, p_ri, a, n, active, p):
     return np.where((w > 0.0)[..., None], w[..., None] * t_hat, 0.0)
 
 
-def obstacle_repulsion(q, pv, q_ri, p_ri, p):
-    """s_ik of eq. 46 summed over obstacles, plus the optional remedy."""
+def obstacle_repulsion(q, pv, q_ri, p_ri, p, w=None):
+    """s_ik of eq. 46 summed over obstacles, plus the optional remedy; with the braking term
+    (p.moving_obstacle_term == 1) the distance of the obstacles (velocities w) is braked."""
     _, _, d, n, active = obstacle_geometry(q, p)
+    if int(getattr(p, "moving_obstacle_term", 0)) == 1 and w is not None and np.any(w != 0):
+        d = braked_distance(d, n, pv, w, p)
+        active = (d > 0.0) & (d <= p.r_safe)
     force = obstacle_repulsion_printed(n, d, active, p)           # (N,K,2)
     if int(p.saddle_remedy) == 1:
         a = attraction(q, pv, q_ri, p_ri, p)
@@ -375,11 +484,15 @@ def obstacle_repulsion(q, pv, q_ri, p_ri, p):
 
 
 def vsp_input(t, q, pv, p):
-    """tau_i = c1 (q_ri - q_i) + c2 (p_ri - p_i) + s_i + s_ik, eq. 44."""
-    q_ri, p_ri = reference_slots(t, p)
-    return (attraction(q, pv, q_ri, p_ri, p)
+    """tau_i = c1 (q_ri - q_i) + c2 (p_ri - p_i) + s_i + s_ik, eq. 44, with the obstacles
+    where they are at t."""
+    q_ri, p_ri, a_ri = slots(t, p)
+    obs, w = obstacles_at(t, p)
+    p_t = p._replace(obstacles=obs) if hasattr(p, "_replace") else p
+    feedforward = a_ri if (general_slots(p) and bool(getattr(p, "feedforward", True))) else 0.0
+    return (attraction(q, pv, q_ri, p_ri, p) + feedforward
             + agent_repulsion(q, p)
-            + obstacle_repulsion(q, pv, q_ri, p_ri, p))
+            + obstacle_repulsion(q, pv, q_ri, p_ri, p_t, w))
 
 
 def heading_rate(pv, tau):

@@ -88,7 +88,7 @@ def stack_watch(watches: Sequence[Watch], sources: Sequence[str] | None = None) 
 def watch_at(W, b):
     """Scenario b of a stacked Watch."""
     return Watch(W.stall_speed[b], W.stall_time[b], W.stall_ends_run[b], W.transient[b],
-                 W.settle_band[b], W.grid_lo[b], W.grid_hi[b])
+                 W.settle_band[b], W.grid_lo[b], W.grid_hi[b], W.collision_ends_run[b])
 
 
 @njit(cache=True)
@@ -99,7 +99,8 @@ def monitor_at(M, b):
                    M.last_unsettled[b], M.funnel_margin[b], M.grid_out_time[b],
                    M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b],
                    M.grid_out_late[b], M.saturated_time[b], M.max_applied[b],
-                   M.control_energy[b], M.measured_outside[b])
+                   M.control_energy[b], M.measured_outside[b], M.collision_events[b],
+                   M.collision_count[b], M.collision_seen[b])
 
 
 def _at(stacked: NamedTuple, b: int) -> NamedTuple:

@@ -352,11 +352,11 @@ def _batch_warnings(label: str, metrics: list[dict], out: Path) -> None:
             kinds.setdefault(warning_kind(w), []).append((m.get("seed", -1), w))
     for kind, hits in kinds.items():
         first = [float(re.findall(r"[-+]?\d+(?:\.\d+)?", w)[0]) for _, w in hits]
-        seeds = [s for s, _ in hits]
+        seeds = list(dict.fromkeys(s for s, _ in hits))  # a run with several lines once
         shown = ", ".join(str(s) for s in seeds[:8]) + (", ..." if len(seeds) > 8 else "")
         text = kind.replace("#", f"{min(first):g}-{max(first):g}" if min(first) != max(first)
                             else f"{first[0]:g}", 1).replace("#", "N")
-        print(f"warning: {label}: {len(hits)} of {len(metrics)} runs: {text} (seeds {shown}; "
+        print(f"warning: {label}: {len(seeds)} of {len(metrics)} runs: {text} (seeds {shown}; "
               f"see {out / 'metrics.json'})", file=sys.stderr)
 
 

@@ -290,6 +290,7 @@ def scenario_attrs(scenario: Scenario) -> dict:
         "scenario_source": scenario.source,
         "scenario": scenario.text or json.dumps(scenario.given),
         "obstacles": json.dumps([list(o) for o in scenario.obstacles]),
+        **({"obstacle_motions": json.dumps(list(scenario.motions))} if scenario.motions else {}),
         "safety_radius": scenario["planner"]["safety_radius"],
         "offsets": json.dumps(scenario["formation"]["offsets"]),
     }
@@ -297,7 +298,21 @@ def scenario_attrs(scenario: Scenario) -> dict:
 
 __all__ = ["Result", "RESULT_FORMAT", "COMBINED", "LABELS", "for_file", "from_file", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
            "coordinates", "encoding", "record_values", "stacked", "to_dataset", "upgrade",
-           "scenario_attrs"]
+           "scenario_attrs", "obstacle_centres"]
+
+
+def obstacle_centres(ds: xr.Dataset) -> np.ndarray:
+    """(time, obstacle, 2) centres of the obstacles at the saved times of a result: the
+    fixed centres repeated, or, for moving obstacles (attribute ``obstacle_motions``), their
+    tracks evaluated at ``ds.time`` (flotilla.formation.obstacles)."""
+    obs = [tuple(o) for o in json.loads(ds.attrs.get("obstacles", "[]"))]
+    t = np.asarray(ds["time"].values, float)
+    if "obstacle_motions" not in ds.attrs:
+        xy = np.array([o[:2] for o in obs], float).reshape(-1, 2)
+        return np.broadcast_to(xy, (t.size,) + xy.shape).copy()
+    from .formation.obstacles import positions_at, tracks
+
+    return positions_at(t, obs, tracks(obs, json.loads(ds.attrs["obstacle_motions"])))
 
 
 def check_format(attrs: dict, source) -> int:

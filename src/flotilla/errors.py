@@ -59,7 +59,7 @@ class ArgumentError(FlotillaError, ValueError):
         super().__init__(f"{name} = {shown}: {allowed}")
 
 
-FAILURE_KINDS = ("left_funnel", "entered_obstacle", "vsp_stalled", "diverged")
+FAILURE_KINDS = ("left_funnel", "entered_obstacle", "vsp_stalled", "diverged", "collision")
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,8 @@ class FailureEvent:
     """The first event that ended a run.
 
     ``agent`` is 1-based (as in the paper); ``axis`` is one of ``"x"``, ``"y"``, ``"psi"``
-    or None where no axis applies; ``time`` is in seconds.
+    or None where no axis applies; ``time`` is in seconds. A ``collision`` names the second
+    agent in ``other_agent`` (1-based; None for every other kind).
     """
 
     kind: str
@@ -75,15 +76,19 @@ class FailureEvent:
     axis: str | None
     time: float
     message: str
+    other_agent: int | None = None
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "kind": self.kind,
             "agent": self.agent,
             "axis": self.axis,
             "time": self.time,
             "message": self.message,
         }
+        if self.other_agent is not None:
+            d["other_agent"] = self.other_agent
+        return d
 
 
 class SimulationFailure(FlotillaError, RuntimeError):
@@ -131,3 +136,9 @@ class CheckpointError(FlotillaError, ValueError):
 class IncompleteRunWarning(UserWarning):
     """A result folder was loaded whose run did not finish (killed, or still running): the
     data are those of the part files flushed so far."""
+
+
+class PathWarning(UserWarning):
+    """A scenario's formation cannot follow its path as drawn: a slot whose inward lateral
+    offset reaches a turn's radius stops or runs backwards there (the message gives the
+    agents, offsets and radii)."""

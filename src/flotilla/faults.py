@@ -127,6 +127,15 @@ def apply(fault, x: np.ndarray, p, mon):
     else:
         row = np.array([[s.vsp_position[i, 0], s.vsp_position[i, 1], float(fault.radius)]])
         p = p._replace(obstacles=np.ascontiguousarray(np.vstack([p.obstacles, row])))
+        if p.obstacle_waypoints is not None:  # moving obstacles: a fixed track for the new one
+            wp = np.zeros((1,) + p.obstacle_waypoints.shape[1:])
+            wp[0, 0] = row[0, :2]
+            p = p._replace(
+                obstacle_waypoints=np.concatenate([p.obstacle_waypoints, wp]),
+                obstacle_times=np.concatenate([p.obstacle_times,
+                                               np.zeros((1, wp.shape[1]))]),
+                obstacle_points=np.append(p.obstacle_points, 1),
+                obstacle_velocity=np.vstack([p.obstacle_velocity, np.zeros((1, 2))]))
         # The loop's per-obstacle monitors must grow with the obstacle list.
         mon = mon._replace(min_obstacle=np.append(mon.min_obstacle, np.inf),
                            min_obstacle_agent=np.append(mon.min_obstacle_agent, 0))

@@ -60,6 +60,41 @@ def actuator_metrics(mon, t_end: float) -> dict:
     }
 
 
+def collision_metrics(mon, radius) -> tuple[list[dict], list[str]]:
+    """metrics.json ``collisions`` (one entry per hull overlap: both agents, 1-based, onset,
+    least distance and its time, end time or None while still overlapping at the end) and
+    their warning lines."""
+    events, warnings = [], []
+    count = int(mon.collision_count[0])
+    for row in mon.collision_events[:count]:
+        i, j = int(row[0]), int(row[1])
+        end = None if np.isnan(row[5]) else round(float(row[5]), 10)
+        events.append({"agents": [i + 1, j + 1], "time": round(float(row[2]), 10),
+                       "distance": float(row[3]), "least_distance_time": round(float(row[4]), 10),
+                       "end_time": end})
+        warnings.append(f"collision: the hulls of agents {i + 1} and {j + 1} overlapped from "
+                        f"t = {row[2]:.2f} s (least distance {row[3]:.3f} m < "
+                        f"{radius[i] + radius[j]:.3g} m at t = {row[4]:.2f} s)")
+    if count >= mon.collision_events.shape[0]:
+        warnings.append(f"collision: more than {count} hull overlaps; only the first {count} "
+                        "are listed")
+    return events, warnings
+
+
+def _warnings(mon, grid_late, stalls, sim) -> list[str]:
+    """Warning lines for the RBF grid exits after the transient and the stalls."""
+    warnings = []
+    if max(grid_late, default=0.0) > GRID_WARN_SECONDS:
+        worst = int(np.argmax(mon.grid_out_late))
+        warnings.append(
+            f"velocities left the RBF grid for up to {max(grid_late):.2f} s after the "
+            f"transient (t >= {sim['transient']:g} s; agent {worst + 1}); f is not learnt "
+            "there (see rbf.u_range/v_range/r_range)")
+    for s in stalls:
+        warnings.append(f"VSP of agent {s['agent']} stalled from t = {s['onset']:.2f} s")
+    return warnings
+
+
 def compute(raw, scenario, p, dt: float, status: str) -> dict:
     """metrics.json content for a :class:`~flotilla.engine.loop.RawRun`."""
     mon = raw.monitor
@@ -83,17 +118,11 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         error_range = None
     grid_exit = [float(x) for x in mon.grid_out_time]
     grid_late = [float(x) for x in mon.grid_out_late]
-    warnings = []
-    if max(grid_late, default=0.0) > GRID_WARN_SECONDS:
-        worst = int(np.argmax(mon.grid_out_late))
-        warnings.append(
-            f"velocities left the RBF grid for up to {max(grid_late):.2f} s after the "
-            f"transient (t >= {sim['transient']:g} s; agent {worst + 1}); f is not learnt "
-            "there (see rbf.u_range/v_range/r_range)")
     stalls = [{"agent": i + 1, "onset": float(t)} for i, t in enumerate(mon.stall_onset)
               if not np.isnan(t)]
-    for s in stalls:
-        warnings.append(f"VSP of agent {s['agent']} stalled from t = {s['onset']:.2f} s")
+    warnings = _warnings(mon, grid_late, stalls, sim)
+    radius = np.broadcast_to(np.asarray(p.hull_radius, float), (n,))
+    collisions, more = collision_metrics(mon, radius)
     k = p.obstacles.shape[0]
     iae = final_integrals[:, 0]
     return {
@@ -131,9 +160,12 @@ def compute(raw, scenario, p, dt: float, status: str) -> dict:
         "max_heading_rate_demand": [float(x) for x in mon.max_heading_rate],
         "max_control": [[float(x) for x in row] for row in mon.max_control],
         **actuator_metrics(mon, t_end),
+        "collisions": collisions,
+        "collision_count": len(collisions),
+        "hull_radius": [float(r) for r in radius],
         "stalls": stalls,
         "saddle_remedy": scenario["planner"]["saddle_remedy"],
-        "warnings": warnings,
+        "warnings": warnings + more,
         "wall_time_s": float(raw.wall_time_s),
         "saved_samples": int(raw.saved_samples if raw.saved_samples >= 0 else raw.record.time.size),
     }

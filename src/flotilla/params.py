@@ -84,6 +84,26 @@ class Params(NamedTuple):
     anti_windup: int = 0
     anti_windup_gain: float = 1.0  #: K_zeta of the auxiliary system, 1/s
     anti_windup_threshold: float = 1e-3  #: sigma of the auxiliary system, m/s
+    #: radius of the disc containing each hull, m: a scalar or (N,); 0: no collision check
+    hull_radius: np.ndarray = np.zeros(1)
+    #: obstacle tracks (formation.obstacles): (K, P, 2) waypoints (the first: the centre at
+    #: t = 0), (K, P) the times they are reached, (K,) how many, (K, 2) the velocity after
+    #: the last one. None: every obstacle fixed (the paper).
+    obstacle_waypoints: np.ndarray | None = None
+    obstacle_times: np.ndarray | None = None
+    obstacle_points: np.ndarray | None = None
+    obstacle_velocity: np.ndarray | None = None
+    moving_obstacle_term: int = 0  #: 0: none; 1: Ge and Cui's braking distance
+    max_deceleration: float = 0.5  #: a_max of the braking distance, m/s^2
+    #: the TRP's path (formation.paths.PathTable); None: the straight line of ref_position,
+    #: ref_velocity and ref_heading (the paper)
+    path: tuple | None = None
+    path_speed: float = 1.0  #: speed along the path, m/s
+    feedforward: bool = True  #: the slot's acceleration enters eq. 44 (curved path, changes)
+    #: formation changes: (C,) times, (C,) blend times, (C, N, 2) offsets after each change
+    change_times: np.ndarray = np.zeros(0)
+    change_blend: np.ndarray = np.zeros(0)
+    change_offsets: np.ndarray = np.zeros((0, 0, 2))
 
 
 class Watch(NamedTuple):
@@ -96,6 +116,7 @@ class Watch(NamedTuple):
     settle_band: float  #: settling band on |e1| components (m, m, rad)
     grid_lo: np.ndarray  #: (3,) lower corner of the RBF grid
     grid_hi: np.ndarray  #: (3,) upper corner of the RBF grid
+    collision_ends_run: bool = False  #: a hull overlap is a failure that ends the run
 
 
 def method_params(p: Params, method: str) -> Params:

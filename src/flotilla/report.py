@@ -79,7 +79,7 @@ CRITERIA = (
      f"{100 * TIME_TOLERANCE:g} % after the paper's time to the end of the run (every step)",
      "the paper's ~4 s is approximate; 'converge' means staying near zero"),
     ("qualitative claim", "holds as stated (an ordering, 'smaller' on every axis; 'never "
-     "collide': AUV centres more than 2 x HULL_RADIUS = 2 m apart)",
+     "collide': no hull overlap recorded, vehicle.radius, every step)",
      "a claim has no size to be near"),
 )
 
@@ -271,29 +271,46 @@ def _min_pair_after(ds, t_from: float) -> float | None:
     return float(nearest_neighbours(variable(ds, "pose").values[keep, :, :2])[0].min())
 
 
-#: The hull radius the "never collide" row assumes (m): the paper gives no vehicle size; a
-#: 215 kg torpedo AUV is about 2 m long, so two hulls touch when their centres are 2 m apart.
-HULL_RADIUS = 1.0
+#: The hull radius the "never collide" row assumes for results written before the collision
+#: check existed (m): the default of [vehicle] radius.
+from .vehicles import HULL_RADIUS  # noqa: E402
+
+
+def _collision_text(m: dict, radius: float) -> tuple[bool, str]:
+    """(no collision, what happened) from metrics.json's collisions (or, for older results,
+    the minimum distance against two hulls of ``radius``)."""
+    if "collisions" not in m:
+        ok = m["min_inter_agent_distance"] > 2 * radius
+        return ok, ("no collision" if ok else "the hulls overlap") + (
+            f" (criterion: centres more than 2 x {radius:g} m apart)")
+    events = m["collisions"]
+    if radius <= 0.0:
+        return True, "collision check off (vehicle.radius = 0)"
+    if not events:
+        return True, f"no collision recorded (hull radius {radius:g} m, every step)"
+    worst = min(events, key=lambda e: e["distance"])
+    return False, (f"{len(events)} collision(s) recorded (hull radius {radius:g} m, every "
+                   f"step); the closest: agents {worst['agents'][0]} and {worst['agents'][1]}, "
+                   f"{worst['distance']:.3g} m at t = {worst['least_distance_time']:g} s")
 
 
 def _inter_agent_rows(m: dict, ds, main: str) -> list[Row]:
     """Row of the minimum distance between AUVs ("never collide", Fig. 4), if it was recorded:
-    it agrees when the centres stay more than two hull radii (HULL_RADIUS) apart."""
+    it agrees when no hull overlap was recorded (``collisions`` of metrics.json)."""
     pair = m["min_inter_agent_distance"]
     if pair is None:
         return []
     t_pair = m["min_inter_agent_time"]
     after = _min_pair_after(ds, m["transient"]) if ds is not None else None
     r_s = float(ds.attrs["safety_radius"]) if ds is not None else float("nan")
-    touch = 2 * HULL_RADIUS
+    radius = max(m.get("hull_radius") or [HULL_RADIUS])
+    ok, what = _collision_text(m, radius)
     when = (f", during the start-up (t < {m['transient']:g} s), while the VSPs head from the "
             "AUVs' starts to their slots" if t_pair < m["transient"] else "")
     return [Row(f"min distance between AUVs [m] ({main})", "> 0 (\"never collide\")",
                 f"{pair:.4g} (AUVs {m['min_inter_agent_pair'][0]}, "
-                f"{m['min_inter_agent_pair'][1]} at {t_pair:g} s)", verdict(pair > touch),
-                f"{'no collision' if pair > touch else 'the hulls overlap'} (criterion: centres "
-                f"more than 2 x {HULL_RADIUS:g} m apart, two hulls of an assumed {HULL_RADIUS:g} m "
-                f"radius: the paper gives no size; every step); the minimum is "
+                f"{m['min_inter_agent_pair'][1]} at {t_pair:g} s)", verdict(ok),
+                f"{what}; the paper gives no vehicle size; the minimum is "
                 f"{'below' if pair < r_s else 'above'} R_s = {r_s:g} m at t = {t_pair:g} s"
                 f"{when}; over t >= {m['transient']:g} s the minimum is {_g(after)} m "
                 "(saved samples). The repulsion acts between the VSPs, which the AUVs lag.")]

@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
+from .errors import ArgumentError, ScenarioError
 from .learning.grid import grid_centres
 from .params import METHODS, REMEDY_NONE, REMEDY_TANGENTIAL, Params, Watch, method_params
-from .vehicles import PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
+from .vehicles import HULL_RADIUS, PAPER_DAMPING_LINEAR, PAPER_DAMPING_QUADRATIC, PAPER_MASS
 
 #: Paper offsets l_1..l_10 (m), with the l6 erratum of READING.md section 2.
 PAPER_OFFSETS = [[30.0, 0.0], [10.0, -20.0], [10.0, 20.0], [-10.0, -40.0], [-10.0, 0.0],
@@ -79,7 +79,8 @@ class Key:
         if self.kind == "rows":
             return f"an array of rows of {self.length} finite numbers"
         what = "an integer" if self.kind == "int" else "a finite number"
-        return what + (f" {rng}" if rng else "")
+        rows = ", or one such number per agent" if self.per_agent else ""
+        return what + (f" {rng}" if rng else "") + rows
 
     def range_text(self) -> str:
         parts = []
@@ -93,6 +94,18 @@ class Key:
 def _f(default, unit, doc, lo=None, hi=None, lo_open=False, hi_open=False):
     return Key("float", default, unit, doc, lo, hi, lo_open, hi_open)
 
+
+#: ``[reference] kind`` values, and the keys each kind reads (others are refused).
+PATH_KINDS = ("line", "circle", "waypoints", "lawnmower")
+PATH_KEYS = {"line": ("position", "velocity", "heading", "speed"),
+             "circle": ("center", "radius", "turn", "start_angle", "speed"),
+             "waypoints": ("points", "fillet_radius", "transition_length", "transition_shape",
+                           "speed"),
+             "lawnmower": ("origin", "heading", "leg_length", "spacing", "legs", "first_turn",
+                           "transition_length", "transition_shape", "speed")}
+PATH_REQUIRED = {"line": (), "circle": ("center", "radius"),
+                 "waypoints": ("points", "fillet_radius"),
+                 "lawnmower": ("origin", "leg_length", "spacing", "legs")}
 
 #: ``[actuator] anti_windup`` codes (Params.anti_windup; control.anti_windup).
 ANTI_WINDUP = {"none": 0, "auxiliary": 1, "chen": 2}
@@ -118,11 +131,43 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "checkpoint_interval": _f(100.0, "s", "simulated time between checkpoints of a run "
                                   "into a folder (0: none; results do not depend on it)",
                                   **NONNEG),
+        "collision_ends_run": Key("bool", False, "", "whether a collision (two hulls "
+                                  "overlapping, vehicle.radius) ends the run as a failure; "
+                                  "false: recorded and the run goes on"),
     },
     "reference": {
-        "position": Key("vec", [200.0, 150.0], "m", "TRP position q_r at t = 0", length=2),
-        "velocity": Key("vec", [1.0, 0.0], "m/s", "TRP velocity p_r (constant)", length=2),
-        "heading": _f(0.0, "rad", "formation heading psi_r (constant)", lo=-10.0, hi=10.0),
+        "kind": Key("str", "line", "", "the path of the TRP (docs/paths.md): 'line' (the "
+                    "paper), 'circle', 'waypoints', 'lawnmower'", choices=PATH_KINDS),
+        "position": Key("vec", [200.0, 150.0], "m", "line: TRP position q_r at t = 0",
+                        length=2),
+        "velocity": Key("vec", [1.0, 0.0], "m/s", "line: TRP velocity p_r (constant); agrees "
+                        "with heading and speed when they are given", length=2),
+        "heading": _f(0.0, "rad", "line: its heading, the formation's psi_r (default: the "
+                      "direction of velocity); lawnmower: the first leg's", lo=-10.0, hi=10.0),
+        "speed": _f(None, "m/s", "speed along the path (line default: |velocity|; others: 1)",
+                    hi=100.0, **POS),
+        "center": Key("vec", None, "m", "circle: its centre", length=2),
+        "radius": _f(None, "m", "circle: its radius", hi=1e6, **POS),
+        "turn": Key("str", "ccw", "", "circle: 'ccw' (counter-clockwise) or 'cw'",
+                    choices=("ccw", "cw")),
+        "start_angle": _f(0.0, "rad", "circle: polar angle (from +x, about the centre) of the "
+                          "TRP at t = 0", lo=-10.0, hi=10.0),
+        "points": Key("rows", None, "m", "waypoints: [[x, y], ...], at least 2", length=2),
+        "fillet_radius": _f(None, "m", "waypoints: radius of the turns at the interior points",
+                            hi=1e6, **POS),
+        "origin": Key("vec", None, "m", "lawnmower: start of the first leg", length=2),
+        "leg_length": _f(None, "m", "lawnmower: length of each leg", hi=1e7, **POS),
+        "spacing": _f(None, "m", "lawnmower: distance between legs (turns of radius about "
+                      "spacing/2)", hi=1e6, **POS),
+        "legs": Key("int", None, "", "lawnmower: number of legs", lo=1, hi=10000),
+        "first_turn": Key("str", "left", "", "lawnmower: side of the first turn",
+                          choices=("left", "right")),
+        "transition_length": _f(None, "m", "waypoints, lawnmower: length of the transitions "
+                                "into and out of each turn (default: the turn radius; 0: "
+                                "plain arcs, curvature jumps)", lo=0.0, hi=1e6),
+        "transition_shape": Key("str", "bloss", "", "waypoints, lawnmower: 'bloss' (curvature "
+                                "and its rate continuous) or 'clothoid'",
+                                choices=("bloss", "clothoid")),
     },
     "formation": {
         "offsets": Key("rows", PAPER_OFFSETS, "m", "slot offsets l_i, one row [lx, ly] per agent",
@@ -152,6 +197,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "N s^2/m^2, N s^2/m^2, N m s^2/rad^2",
                                  "quadratic damping (or one row per agent)", length=3, lo=0.0,
                                  per_agent=True),
+        "radius": Key("float", HULL_RADIUS, "m", "radius of the disc containing the hull, "
+                      "about half its length, for the collision check (0: no check; or one "
+                      "number per agent)", lo=0.0, hi=1e3, per_agent=True),
     },
     "planner": {
         "c1": _f(0.05, "1/s^2", "VSP position gain (eq. 44)", **POS),
@@ -164,6 +212,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "saddle_gain": _f(1.0, "", "tangential / radial magnitude of the remedy", **NONNEG),
         "saddle_angle": _f(0.2, "rad", "half-angle of the cone where the remedy acts", lo=0.0,
                            hi=math.pi / 2, lo_open=True),
+        "moving_obstacle_term": Key("str", "none", "", "'ge_cui' = the distance of the obstacle "
+                                    "potential shortened by the braking distance of the "
+                                    "approach to a moving obstacle (Ge and Cui 2002); 'none'",
+                                    choices=("none", "ge_cui")),
+        "max_deceleration": _f(0.5, "m/s^2", "a_max of the braking distance v^2/(2 a_max)",
+                               hi=100.0, **POS),
+        "feedforward": Key("bool", True, "", "add the slot's acceleration to eq. 44 (a curved "
+                           "path or a formation change; false: eq. 44 as printed; the same on "
+                           "a straight line)"),
     },
     "funnel": {
         "amplitude": _f(10.0, "m", "k_b in m(t) = k_b exp(-k_l t) + k_z", **NONNEG),
@@ -244,7 +301,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "width": _f(1.0, "(m/s)^2", "RBF width J (eq. 7)", hi=1e6, **POS),
     },
 }
-OBSTACLE_KEYS = {"center": Key("vec", None, "m", "obstacle centre O_k", length=2),
+OBSTACLE_KEYS = {"center": Key("vec", None, "m", "obstacle centre O_k (at t = 0 if it moves; "
+                                "optional with path: its first point)", length=2),
+                 "velocity": Key("vec", None, "m/s", "constant velocity of a moving obstacle "
+                                 "(default: fixed)", length=2, lo=-100.0, hi=100.0),
+                 "path": Key("rows", None, "m", "waypoints [[x, y], ...] the obstacle follows "
+                             "from the first at speed, stopping at the last", length=2),
+                 "speed": _f(None, "m/s", "speed along path (required with path)", hi=100.0,
+                             **POS),
                  "radius": _f(None, "m", "obstacle radius R_k", hi=1e7, **POS)}
 SECTIONS = tuple(SCHEMA) + ("obstacle",)
 
@@ -291,6 +355,10 @@ class _Checker:
         return v
 
     def value(self, name, v, spec: Key):
+        if spec.kind == "float" and spec.per_agent and isinstance(v, list):
+            if not v or len(v) > MAX_AGENTS:
+                self.fail(name, f"<{len(v)} numbers>", spec.allowed())
+            return [self.number(f"{name}[{i}]", x, spec) for i, x in enumerate(v)]
         if spec.kind == "float":
             return self.number(name, v, spec)
         if spec.kind == "int":
@@ -345,6 +413,11 @@ class Scenario:
     text: str = ""
     name: str = "scenario"
     given: dict = field(default_factory=dict)
+    #: per obstacle: {} (fixed), {"velocity": [vx, vy]} or {"path": [...], "speed": s}; empty
+    #: when every obstacle is fixed (formation.obstacles)
+    motions: tuple = ()
+    #: formation changes: (time, offsets, blend_time) in time order ([[formation.change]])
+    changes: tuple = ()
 
     def __getitem__(self, section: str) -> dict:
         return self.values[section]
@@ -378,13 +451,22 @@ class Scenario:
             lines.append("obstacle = []")
         for section, keys in SCHEMA.items():
             lines.append(f"\n[{section}]")
+            if section == "reference":  # its kind's keys only (the others are derived)
+                keys = ("kind",) + PATH_KEYS[self.values["reference"]["kind"]]
             for key in keys:
                 value = self.values[section][key]
                 if value is not None:
                     lines.append(f"{key} = {_toml_value(value)}")
-        for ox, oy, r in self.obstacles:
+            if section == "formation":
+                for t, offsets, blend in self.changes:
+                    lines.append(f"\n[[formation.change]]\ntime = {_toml_value(t)}\n"
+                                 f"offsets = {_toml_value(offsets)}\n"
+                                 f"blend_time = {_toml_value(blend)}")
+        for k, (ox, oy, r) in enumerate(self.obstacles):
             lines.append(f"\n[[obstacle]]\ncenter = {_toml_value([ox, oy])}\n"
                          f"radius = {_toml_value(r)}")
+            for key, value in (self.motions[k] if self.motions else {}).items():
+                lines.append(f"{key} = {_toml_value(value)}")
         return "\n".join(lines) + "\n"
 
     def params(self) -> tuple[Params, Watch]:
@@ -417,11 +499,36 @@ class Scenario:
             pose_std=np.array(v["sensors"]["pose_std"], float),
             velocity_std=np.array(v["sensors"]["velocity_std"], float),
             sensor_rate=float(v["sensors"]["rate"] or 1.0 / v["simulation"]["dt"]),
-            sensor_seed=int(v["sensors"]["seed"]), **_world_params(v))
+            sensor_seed=int(v["sensors"]["seed"]), **_world_params(v), **self._tracks(),
+            **self._slots())
         sim = v["simulation"]
         w = Watch(sim["stall_speed"], sim["stall_time"], sim["stall_ends_run"], sim["transient"],
-                  sim["settle_band"], centres.min(axis=0), centres.max(axis=0))
+                  sim["settle_band"], centres.min(axis=0), centres.max(axis=0),
+                  sim["collision_ends_run"])
         return method_params(p, self.method), w
+
+    def _slots(self) -> dict:
+        """The path and formation-change fields of Params (none for the paper's line)."""
+        v = self.values
+        out = {"feedforward": bool(v["planner"]["feedforward"])}
+        if v["reference"]["kind"] != "line":
+            table, speed = path_table(v["reference"])
+            out.update(path=table, path_speed=speed)
+        if self.changes:
+            n = self.n_agents
+            out.update(change_times=np.array([c[0] for c in self.changes], float),
+                       change_blend=np.array([c[2] for c in self.changes], float),
+                       change_offsets=np.array([c[1] for c in self.changes],
+                                               float).reshape(-1, n, 2))
+        return out
+
+    def _tracks(self) -> dict:
+        """The obstacle tracks of Params (none when every obstacle is fixed)."""
+        if not self.motions:
+            return {}
+        from .formation.obstacles import tracks
+
+        return tracks(self.obstacles, self.motions)
 
     def initial(self) -> dict:
         """Initial arrays: pose, velocity, vsp_position, vsp_velocity (agents leading)."""
@@ -448,7 +555,10 @@ def _world_params(v: dict) -> dict:
         max_rate=np.array(ac["max_rate"], float),
         anti_windup=ANTI_WINDUP[ac["anti_windup"]],
         anti_windup_gain=ac["anti_windup_gain"],
-        anti_windup_threshold=ac["anti_windup_threshold"])
+        anti_windup_threshold=ac["anti_windup_threshold"],
+        hull_radius=np.array(v["vehicle"]["radius"], float).reshape(-1),
+        moving_obstacle_term=int(v["planner"]["moving_obstacle_term"] == "ge_cui"),
+        max_deceleration=v["planner"]["max_deceleration"])
 
 
 def _toml_value(v) -> str:
@@ -511,39 +621,192 @@ def from_dict(data: dict, file: str = "<dict>", text: str = "", name: str = "sce
         if not isinstance(given, dict):
             ck.fail(sec, given, f"a table [{sec}]")
         for key in given:
-            if key not in keys:
+            if key not in keys and not (sec == "formation" and key == "change"):
                 ck.fail(f"{sec}.{key}", given[key], f"not a key of [{sec}]; keys are "
                         + ", ".join(keys) + (_suggest(key, keys) or _home(key, sec)))
         values[sec] = {k: (ck.value(f"{sec}.{k}", given[k], spec) if k in given
                            else copy.deepcopy(spec.default))
                        for k, spec in keys.items()}
-    obstacles = _obstacles(ck, data)
+    obstacles, motions = _obstacles(ck, data)
+    _reference(ck, values, data.get("reference", {}))
+    changes = _formation_changes(ck, values, data.get("formation", {}))
     _cross_checks(ck, values, obstacles, data)
-    return Scenario(values, tuple(obstacles), file, text, name, copy.deepcopy(data))
+    return Scenario(values, tuple(obstacles), file, text, name, copy.deepcopy(data),
+                    tuple(motions), tuple(changes))
 
 
-def _obstacles(ck: _Checker, data: dict) -> list:
+def _reference(ck: _Checker, v: dict, given: dict) -> None:
+    """[reference]: only the keys of its kind; a line's velocity, heading and speed agree
+    (each derived from the others when absent); a curved path is built
+    (formation.paths) and position, velocity and heading become the TRP's at t = 0."""
+    ref = v["reference"]
+    kind = ref["kind"]
+    for key in given:
+        if key != "kind" and key not in PATH_KEYS[kind]:
+            ck.fail(f"reference.{key}", given[key], "absent with kind = " + repr(kind)
+                    + " (its keys: " + ", ".join(PATH_KEYS[kind]) + ")")
+    for key in PATH_REQUIRED[kind]:
+        if key not in given:
+            ck.fail(f"reference.{key}", None, f"required with kind = {kind!r}: "
+                    + SCHEMA["reference"][key].allowed())
+    if kind == "line":
+        _line(ck, ref, given)
+        return
+    try:
+        table, speed = path_table(ref)
+    except ScenarioError as exc:  # named through this file
+        ck.fail(exc.key, exc.value, exc.allowed)
+    from .formation.paths import path_point, slot_reversal
+
+    flagged = slot_reversal(table, v["formation"]["offsets"])
+    if flagged:
+        import warnings
+
+        from .errors import PathWarning
+
+        warnings.warn(PathWarning(
+            f"{ck.file}: reference: the slots of agents "
+            + ", ".join(f"{i + 1} (inward offset {off:g} m, turn radius {r:.4g} m)"
+                        for i, off, r in flagged)
+            + " reach the turn radius: they stop or run backwards in the turn (widen the turns "
+            "or narrow the formation)"), stacklevel=2)
+
+    qx, qy, vx, vy, _, _, psi, _, _ = path_point(0.0, speed, table)
+    ref.update(position=[float(qx), float(qy)], velocity=[float(vx), float(vy)],
+               heading=float(psi), speed=speed)
+
+
+def _line(ck: _Checker, ref: dict, given: dict) -> None:
+    """A line's velocity, heading and speed: velocity alone sets the other two; heading
+    and/or speed alone set velocity = speed [cos heading, sin heading]; all given must agree."""
+    vel = ref["velocity"]
+    if "velocity" not in given:
+        speed = ref["speed"] if ref["speed"] is not None else 1.0
+        ref["velocity"] = [speed * math.cos(ref["heading"]), speed * math.sin(ref["heading"])]
+        ref["speed"] = speed
+        return
+    norm = math.hypot(vel[0], vel[1])
+    heading = ref["heading"] if "heading" in given else math.atan2(vel[1], vel[0])
+    speed = ref["speed"] if ref["speed"] is not None else norm
+    want = [speed * math.cos(heading), speed * math.sin(heading)]
+    if math.hypot(vel[0] - want[0], vel[1] - want[1]) > 1e-9 * max(1.0, norm):
+        ck.fail("reference.velocity", vel, f"the line's speed {speed:g} m/s along its heading "
+                f"{heading:g} rad, {[round(w, 12) for w in want]}: give heading and speed "
+                "(the formation turns with the heading) or velocity alone")
+    ref["heading"], ref["speed"] = heading, speed
+
+
+def path_table(ref: dict):
+    """(PathTable, speed) of a curved [reference] (values filled in); raises ScenarioError
+    through the caller's file when the geometry cannot be built."""
+    from .formation import paths
+
+    kind, speed = ref["kind"], ref["speed"] if ref["speed"] is not None else 1.0
+    try:
+        if kind == "circle":
+            table = paths.build_circle(ref["center"], ref["radius"], ref["turn"],
+                                       ref["start_angle"])[0]
+        elif kind == "waypoints":
+            table = paths.build_waypoints(ref["points"], ref["fillet_radius"],
+                                          ref["transition_length"], ref["transition_shape"])[0]
+        else:
+            table = paths.build_lawnmower(ref["origin"], ref["heading"], ref["leg_length"],
+                                          ref["spacing"], ref["legs"], ref["transition_length"],
+                                          ref["transition_shape"], ref["first_turn"])[0]
+    except ArgumentError as exc:
+        raise ScenarioError(None, f"reference.{exc.name}", exc.value, exc.allowed) from None
+    return table, float(speed)
+
+
+def _formation_changes(ck: _Checker, v: dict, given: dict) -> list:
+    """[[formation.change]] tables: time (s), offsets (one row per agent), blend_time (s);
+    in time order, each blend over before the next change."""
+    raw = given.get("change", [])
+    if not isinstance(raw, list):
+        ck.fail("formation.change", raw, "an array of tables [[formation.change]] with time, "
+                "offsets and blend_time")
+    n, out, free = len(v["formation"]["offsets"]), [], 0.0
+    spec = {"time": _f(None, "s", "", lo=0.0, hi=1e7), "blend_time": _f(None, "s", "", hi=1e7,
+                                                                        **POS),
+            "offsets": SCHEMA["formation"]["offsets"]}
+    for c, ch in enumerate(raw):
+        name = f"formation.change[{c}]"
+        if not isinstance(ch, dict):
+            ck.fail(name, ch, "a table with time, offsets and blend_time")
+        for key in ch:
+            if key not in spec:
+                ck.fail(f"{name}.{key}", ch[key], "not a key of [[formation.change]]; keys are "
+                        "time, offsets, blend_time" + _suggest(key, spec))
+        vals = {}
+        for key in spec:
+            if key not in ch:
+                ck.fail(f"{name}.{key}", None, "required: " + spec[key].allowed())
+            vals[key] = ck.value(f"{name}.{key}", ch[key], spec[key])
+        if len(vals["offsets"]) != n:
+            ck.fail(f"{name}.offsets", f"<{len(vals['offsets'])} rows>",
+                    f"{n} rows, one per agent of formation.offsets")
+        if vals["time"] < free:
+            ck.fail(f"{name}.time", vals["time"], f">= {free:g} s (after the change before it "
+                    "and its blend)")
+        free = vals["time"] + vals["blend_time"]
+        out.append((vals["time"], vals["offsets"], vals["blend_time"]))
+    return out
+
+
+def _obstacles(ck: _Checker, data: dict) -> tuple[list, list]:
+    """The obstacles [(x, y, R)] at t = 0 and their motions (formation.obstacles.tracks)."""
     if "obstacle" not in data:
-        return [(o["center"][0], o["center"][1], o["radius"]) for o in PAPER_OBSTACLES]
+        return [(o["center"][0], o["center"][1], o["radius"]) for o in PAPER_OBSTACLES], []
     raw = data["obstacle"]
     if not isinstance(raw, list):
         ck.fail("obstacle", raw, "an array of tables [[obstacle]] with center and radius")
-    out = []
+    out, motions = [], []
     for k, ob in enumerate(raw):
         name = f"obstacle[{k}]"
         if not isinstance(ob, dict):
             ck.fail(name, ob, "a table with center = [x, y] and radius")
         for key in ob:
             if key not in OBSTACLE_KEYS:
-                ck.fail(f"{name}.{key}", ob[key], "not a key of [[obstacle]]; keys are center, "
-                        "radius" + _suggest(key, OBSTACLE_KEYS))
-        for key in OBSTACLE_KEYS:
-            if key not in ob:
-                ck.fail(f"{name}.{key}", None, "required: " + OBSTACLE_KEYS[key].allowed())
-        c = ck.value(f"{name}.center", ob["center"], OBSTACLE_KEYS["center"])
+                ck.fail(f"{name}.{key}", ob[key], "not a key of [[obstacle]]; keys are "
+                        + ", ".join(OBSTACLE_KEYS) + _suggest(key, OBSTACLE_KEYS))
+        c, motion = _obstacle_motion(ck, name, ob)
+        if "radius" not in ob:
+            ck.fail(f"{name}.radius", None, "required: " + OBSTACLE_KEYS["radius"].allowed())
         r = ck.value(f"{name}.radius", ob["radius"], OBSTACLE_KEYS["radius"])
         out.append((c[0], c[1], r))
-    return out
+        motions.append(motion)
+    return out, (motions if any(motions) else [])
+
+
+def _obstacle_motion(ck: _Checker, name: str, ob: dict) -> tuple[list, dict]:
+    """The centre at t = 0 and the motion ({}, {"velocity"}, or {"path", "speed"})."""
+    spec = OBSTACLE_KEYS
+    if "path" in ob:
+        path = ck.value(f"{name}.path", ob["path"], spec["path"])
+        if len(path) < 2:
+            ck.fail(f"{name}.path", ob["path"], "at least 2 waypoints [[x, y], ...]")
+        for m in range(1, len(path)):
+            if path[m] == path[m - 1]:
+                ck.fail(f"{name}.path[{m}]", path[m], "a waypoint other than the one before")
+        if "velocity" in ob:
+            ck.fail(f"{name}.velocity", ob["velocity"], "absent when path is given (the path "
+                    "and speed set the motion)")
+        if "speed" not in ob:
+            ck.fail(f"{name}.speed", None, "required with path: " + spec["speed"].allowed())
+        speed = ck.value(f"{name}.speed", ob["speed"], spec["speed"])
+        if "center" in ob and ck.value(f"{name}.center", ob["center"], spec["center"]) != path[0]:
+            ck.fail(f"{name}.center", ob["center"], f"absent, or the first waypoint {path[0]}")
+        return path[0], {"path": path, "speed": speed}
+    if "speed" in ob:
+        ck.fail(f"{name}.speed", ob["speed"], "only with path (a constant velocity is "
+                "velocity = [vx, vy])")
+    if "center" not in ob:
+        ck.fail(f"{name}.center", None, "required: " + spec["center"].allowed())
+    c = ck.value(f"{name}.center", ob["center"], spec["center"])
+    if "velocity" in ob:
+        v = ck.value(f"{name}.velocity", ob["velocity"], spec["velocity"])
+        return c, ({"velocity": v} if any(x != 0.0 for x in v) else {})
+    return c, {}
 
 
 def _coordinates(ck: _Checker, v: dict, obstacles: list) -> None:
@@ -585,6 +848,10 @@ def _vehicle_checks(ck: _Checker, v: dict) -> None:
         if rows and isinstance(rows[0], list) and len(rows) != n:
             ck.fail(f"vehicle.{key}", f"<{len(rows)} rows>",
                     f"3 numbers, or one row per agent ({n} rows, as formation.offsets)")
+    radius = v["vehicle"]["radius"]
+    if isinstance(radius, list) and len(radius) != n:
+        ck.fail("vehicle.radius", f"<{len(radius)} numbers>",
+                f"a number, or one per agent ({n}, as formation.offsets)")
     if v["sensors"]["rate"] * dt > 1.0 + 1e-9:
         ck.fail("sensors.rate", v["sensors"]["rate"],
                 f"0 (every step) or <= 1/simulation.dt = {1.0 / dt:g} Hz")

@@ -263,7 +263,7 @@ class RunFolder:
         arrays = {"state": snap.state,
                   "active_runs": np.array(snap.active_runs, np.int64).reshape(-1, 2)}
         arrays.update({f"monitor.{k}": v for k, v in snap.monitor._asdict().items()})
-        arrays.update({f"params.{k}": np.asarray(v) for k, v in snap.params._asdict().items()})
+        arrays.update(_params_arrays(snap.params))
         self.save_checkpoint(head, arrays)
 
     def save_checkpoint(self, head: dict, arrays: dict) -> None:
@@ -310,7 +310,7 @@ class RunFolder:
         if got is None:
             return None
         head, arrays = got
-        params = Params(*[_scalar(arrays[f"params.{k}"]) for k in Params._fields])
+        params = _params_of(arrays)
         monitor = Monitor(*[arrays[f"monitor.{k}"] for k in Monitor._fields])
         runs = [[int(a), int(b)] for a, b in arrays["active_runs"]]
         return Snapshot(head["steps"], arrays["state"], params, monitor, runs,
@@ -356,6 +356,33 @@ def _concat(records: list, axis: int) -> Record:
 
 def _scalar(a: np.ndarray):
     return a.item() if a.ndim == 0 else a
+
+
+def _params_arrays(p: Params) -> dict:
+    """The checkpoint's arrays of Params: ``params.<field>``; a field that is None is left
+    out (its default comes back), the path table (a NamedTuple) is stacked as (9, n)."""
+    out = {}
+    for k, v in p._asdict().items():
+        if v is None:
+            continue
+        out[f"params.{k}"] = np.stack([np.asarray(a) for a in v]) if k == "path" else \
+            np.asarray(v)
+    return out
+
+
+def _params_of(arrays) -> Params:
+    """Params back from :func:`_params_arrays`."""
+    from .formation.paths import PathTable
+
+    values = {}
+    for k in Params._fields:
+        key = f"params.{k}"
+        if key not in arrays:
+            continue  # None in the run
+        a = arrays[key]
+        values[k] = PathTable(*[np.ascontiguousarray(r) for r in a]) if k == "path" else \
+            _scalar(a)
+    return Params(**values)
 
 
 def part_files(out: Path) -> list[Path]:

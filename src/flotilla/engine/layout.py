@@ -182,9 +182,9 @@ def store_vsps(q, p, psi_d, s):
 # Failure codes
 # ---------------------------------------------------------------------------------------------
 
-OK, LEFT_FUNNEL, ENTERED_OBSTACLE, VSP_STALLED, DIVERGED = 0, 1, 2, 3, 4
+OK, LEFT_FUNNEL, ENTERED_OBSTACLE, VSP_STALLED, DIVERGED, COLLISION = 0, 1, 2, 3, 4, 5
 KIND_NAMES = {LEFT_FUNNEL: "left_funnel", ENTERED_OBSTACLE: "entered_obstacle",
-              VSP_STALLED: "vsp_stalled", DIVERGED: "diverged"}
+              VSP_STALLED: "vsp_stalled", DIVERGED: "diverged", COLLISION: "collision"}
 AXES = ("x", "y", "psi")
 
 
@@ -214,6 +214,16 @@ class Monitor(NamedTuple):
     max_applied: np.ndarray  #: (N, 3) max |tau| (applied force)
     control_energy: np.ndarray  #: (N,) sum over steps of |tau . nu| dt, J
     measured_outside: np.ndarray  #: (N,) time the measured error was at the funnel wall, s
+    #: (COLLISION_CAPACITY, 6) the first hull overlaps: [agent i, agent j (i < j, 0-based),
+    #: onset time, least distance, its time, end time (NaN while the hulls still overlap)]
+    collision_events: np.ndarray
+    collision_count: np.ndarray  #: (1,) int64 overlaps begun (also beyond the capacity)
+    collision_seen: np.ndarray  #: (COLLISION_CAPACITY,) bool scratch of one step's check
+
+
+#: How many hull overlaps a run keeps in detail (metrics.json ``collisions``); more are
+#: counted (``collision_count``) but not listed.
+COLLISION_CAPACITY = 256
 
 
 def new_monitor(n: int, k: int) -> Monitor:
@@ -221,7 +231,9 @@ def new_monitor(n: int, k: int) -> Monitor:
         np.full(k, np.inf), np.zeros(k, np.int64), np.full(1, np.inf), np.zeros(2, np.int64),
         np.zeros(1), np.full((n, 3), np.inf), np.full((n, 3), -np.inf), np.full(n, -1.0),
         np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
-        np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n))
+        np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n),
+        np.full((COLLISION_CAPACITY, 6), np.nan), np.zeros(1, np.int64),
+        np.zeros(COLLISION_CAPACITY, np.bool_))
 
 
 class Record(NamedTuple):
@@ -345,6 +357,26 @@ class EngineParams(NamedTuple):
     windup_gain: float  #: K_zeta, 1/s
     windup_threshold: float  #: sigma, m/s
     windup_chen: bool  #: with Chen, Ge and Ren's nonlinear term (anti_windup = "chen")
+    hull_radius: np.ndarray  #: (N,) radius of the disc containing each hull, m (0: unchecked)
+    hull_max: float  #: the largest hull radius, m
+    use_collisions: bool  #: some hull radius is > 0: overlaps are monitored every step
+    obstacle_waypoints: np.ndarray  #: (K, P, 2) obstacle tracks (formation.obstacles)
+    obstacle_times: np.ndarray  #: (K, P)
+    obstacle_points: np.ndarray  #: (K,) int64
+    obstacle_velocity: np.ndarray  #: (K, 2)
+    use_moving: bool  #: some obstacle moves: its centre is evaluated at every stage's time
+    braking: bool  #: Ge and Cui's braking-distance term (formation.potential)
+    inv_2a: float  #: 1 / (2 a_max), s^2/m
+    general_slots: bool  #: a curved path or formation changes: slots by slot_states
+    use_path: bool  #: the TRP follows ``path`` (formation.paths), not the straight line
+    path: tuple  #: formation.paths.PathTable (a line's table when unused)
+    path_speed: float  #: m/s
+    ref_heading: float  #: psi_r of the straight line, rad
+    offsets: np.ndarray  #: (N, 2) l_i in the formation frame (unrotated), m
+    change_times: np.ndarray  #: (C,) times of the formation changes, s
+    change_blend: np.ndarray  #: (C,) their blend times, s
+    change_offsets: np.ndarray  #: (C, N, 2) the offsets after each change, m
+    feedforward: bool  #: the slot's acceleration enters eq. 44
 
 
 def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
@@ -399,11 +431,49 @@ def _world_fields(p, f64):
         float(np.exp(-1.0 / (p.current_rate * p.current_time_constant))),
         float(p.current_rate), int(p.current_seed), variation,
         float(p.thrust_time_constant), f64(p.max_rate), lag, bool(p.anti_windup >= 1),
-        float(p.anti_windup_gain), float(p.anti_windup_threshold), bool(p.anti_windup == 2))
+        float(p.anti_windup_gain), float(p.anti_windup_threshold), bool(p.anti_windup == 2),
+        *_hull_fields(p, f64))
+
+
+def _hull_fields(p, f64):
+    n = p.offsets.shape[0]
+    radius = f64(np.broadcast_to(np.asarray(p.hull_radius, np.float64), (n,)))
+    return (radius, float(radius.max(initial=0.0)), bool(np.any(radius > 0.0)),
+            *_obstacle_fields(p, f64))
+
+
+def _obstacle_fields(p, f64):
+    k = np.asarray(p.obstacles).reshape(-1, 3).shape[0]
+    if p.obstacle_waypoints is None:  # fixed: a track of one waypoint, the centre
+        wp = f64(np.asarray(p.obstacles, np.float64).reshape(-1, 3)[:, None, :2])
+        times, counts, vel = np.zeros((k, 1)), np.ones(k, np.int64), np.zeros((k, 2))
+    else:
+        wp, times = f64(p.obstacle_waypoints), f64(p.obstacle_times)
+        counts = np.ascontiguousarray(p.obstacle_points, np.int64)
+        vel = f64(p.obstacle_velocity)
+    moving = bool(np.any(counts > 1) or np.any(vel != 0.0))
+    return (wp, f64(times), counts, vel, moving, bool(p.moving_obstacle_term == 1 and moving),
+            float(0.5 / p.max_deceleration), *_slot_fields(p, f64))
+
+
+def _slot_fields(p, f64):
+    from ..formation.paths import build_line
+
+    n = p.offsets.shape[0]
+    use_path = p.path is not None
+    table = p.path if use_path else build_line([0.0, 0.0], 0.0)[0]
+    times = f64(np.asarray(p.change_times, np.float64).reshape(-1))
+    changes = f64(np.asarray(p.change_offsets, np.float64).reshape(times.size, n, 2))
+    general = bool(use_path or times.size > 0)
+    return (general, use_path, type(table)(*[f64(a) for a in table]), float(p.path_speed),
+            float(p.ref_heading), f64(p.offsets), times,
+            f64(np.asarray(p.change_blend, np.float64).reshape(-1)), changes,
+            bool(p.feedforward))
 
 
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
-           "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "KIND_NAMES",
+           "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "COLLISION",
+           "KIND_NAMES", "COLLISION_CAPACITY",
            "AXES", "CELL_MIN", "POSE", "NU", "NU_E", "NU_G", "NU_HAT", "INTEG", "THRUST", "WINDUP", "NV", "VSP_Q",
            "VSP_PSI", "VSP_P", "NVSP"]

@@ -29,7 +29,7 @@ from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
 from ..vmath import jit
-from .layout import (AXES, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
+from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
                      new_record, prepare, truncate, unpack)
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
@@ -214,6 +214,10 @@ def failure_event(code: int, agent: int, axis: int, t: float) -> FailureEvent:
     if code == VSP_STALLED:
         msg = f"VSP of agent {a1} stalled (speed below the stall threshold) by t = {t:.3f} s"
         return FailureEvent(kind, a1, None, float(t), msg)
+    if code == COLLISION:
+        a2 = int(axis) + 1
+        msg = f"the hulls of agents {a1} and {a2} overlapped at t = {t:.3f} s"
+        return FailureEvent(kind, a1, None, float(t), msg, other_agent=a2)
     msg = f"state of agent {a1} became non-finite at t = {t:.3f} s"
     return FailureEvent(kind, a1, None, float(t), msg)
 

@@ -10,6 +10,8 @@ kind                 condition
 ``entered_obstacle`` a VSP inside an obstacle disc, |q_i - O_k| <= R_k
 ``vsp_stalled``      a VSP slower than ``stall_speed`` for ``stall_time`` seconds in a row
                      (ends the run only if ``stall_ends_run``; else recorded and the run goes on)
+``collision``        two hulls overlap, |eta_xy,i - eta_xy,j| < r_i + r_j (``[vehicle] radius``);
+                     always recorded as an event, ends the run only if ``collision_ends_run``
 ===================  =========================================================================
 
 and updates the :class:`~flotilla.engine.layout.Monitor`: minimum AUV distance to each obstacle
@@ -27,9 +29,11 @@ from ..control.backstepping import control_input
 from ..vehicles.actuators import applied
 from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
-from ..formation.cells import closest_pair_all, closest_pair_cells
+from ..formation.cells import closest_pair_all, closest_pair_cells, pairs_within
+from ..formation.obstacles import obstacle_state
 from ..vmath import jit
-from .layout import DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI, VSP_STALLED, unpack
+from .layout import (COLLISION, DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI,
+                     VSP_STALLED, unpack)
 
 
 @jit
@@ -194,6 +198,43 @@ def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
 
 
 @jit
+def collision_monitors(t, pos, hull_radius, hull_max, use_cells, cl, pi, pj, pd, mon):
+    """Hull overlaps at t: a pair (i, j) whose centres ``pos`` (2, N) are closer than
+    r_i + r_j. A new overlap opens an event [i, j, onset, least distance, its time, end]; an
+    ongoing one updates its least distance; one that ended gets its end time. Returns the
+    first pair (i, j) whose overlap began at t, or (-1, -1)."""
+    m = pairs_within(pos, 2.0 * hull_max, use_cells, cl, pi, pj, pd)
+    ev = mon.collision_events
+    seen = mon.collision_seen
+    open_n = min(mon.collision_count[0], ev.shape[0])
+    seen[:] = False
+    first_i, first_j = -1, -1
+    for q in range(m):
+        i, j, d = pi[q], pj[q], pd[q]
+        if d >= hull_radius[i] + hull_radius[j]:
+            continue
+        e = 0
+        while e < open_n and not (np.isnan(ev[e, 5]) and ev[e, 0] == i and ev[e, 1] == j):
+            e += 1
+        if e < open_n:  # ongoing
+            seen[e] = True
+            if d < ev[e, 3]:
+                ev[e, 3] = d
+                ev[e, 4] = t
+        elif mon.collision_count[0] < ev.shape[0]:  # a new overlap
+            c = mon.collision_count[0]
+            ev[c, 0], ev[c, 1], ev[c, 2], ev[c, 3], ev[c, 4], ev[c, 5] = i, j, t, d, t, np.nan
+            seen[c] = True
+            mon.collision_count[0] = c + 1
+            if first_i < 0:
+                first_i, first_j = i, j
+    for e in range(open_n):
+        if np.isnan(ev[e, 5]) and not seen[e]:
+            ev[e, 5] = t
+    return first_i, first_j
+
+
+@jit
 def sensor_monitors(dt, e_raw, m, mon):
     """Time each agent's measured error was at the funnel wall (kept inside it for the
     controller: vehicles.sensors.keep_inside)."""
@@ -214,10 +255,21 @@ def check(t, x, dt, ep, w, mon, ws):
     i, a = funnel_violation(ws.e, m)
     if i >= 0:
         return LEFT_FUNNEL, i, a, False
-    code, i, k, active = obstacle_check(s, ep.obstacles, ep.r_safe)
+    obstacles = ep.obstacles
+    if ep.use_moving:  # the centres at t (formation.obstacles)
+        obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
+                       ep.obstacle_points, ep.obstacle_velocity, ws.obstacles,
+                       ws.obstacle_velocity)
+        obstacles = ws.obstacles
+    code, i, k, active = obstacle_check(s, obstacles, ep.r_safe)
     if code != OK:
         return code, i, k, False
-    distance_monitors(t, s, ep.obstacles, ep.use_cells, ws.rep, ws.cells, mon)
+    distance_monitors(t, s, obstacles, ep.use_cells, ws.rep, ws.cells, mon)
+    if ep.use_collisions:  # ws.rep holds the AUV positions (distance_monitors)
+        ci, cj = collision_monitors(t, ws.rep, ep.hull_radius, ep.hull_max, ep.use_cells,
+                                    ws.cells, ws.pair_i, ws.pair_j, ws.pair_d, mon)
+        if ci >= 0 and w.collision_ends_run:
+            return COLLISION, ci, cj, False
     stalled = agent_monitors(t, dt, s, ws.e, m, ws.acc, ep.mass, ws.dv[0, VSP_PSI], w, mon)
     actuator_monitors(dt, s, applied(ep.use_limits, ws.acc, ws.acc_app), ep.mass, ep.max_force,
                       mon)

@@ -28,6 +28,9 @@ from ..control.backstepping import control_input, control_law, virtual_control
 from ..control.differentiator import levant
 from ..control.funnel import funnel, tracking_error, transformed_error
 from ..formation.cells import Cells, new_cells
+from ..formation.obstacles import obstacle_state
+from ..formation.paths import path_point
+from ..formation.reference import slot_states
 from ..formation.virtual_structure import vsp_input
 from ..integrate import RK4_NODES, rk4_combine, rk4_stage
 from ..learning.composite import (feature_dots, learning_signal, network_output,
@@ -91,6 +94,14 @@ class Work(NamedTuple):
     e_m: np.ndarray  #: (3, N) the same kept inside the funnel: what the controller uses
     nu_cz: np.ndarray  #: (3, N) nu_c + zeta (anti-windup: the law's e2 becomes z2)
     current: np.ndarray  #: (2,) the current over ground held over the step (ocean.current)
+    pair_i: np.ndarray  #: (4N + 16,) int64 pairs found by formation.cells.pairs_within
+    pair_j: np.ndarray
+    pair_d: np.ndarray  #: (4N + 16,) their distances
+    obstacles: np.ndarray  #: (K, 3) obstacle centres and radii at the stage's time
+    obstacle_velocity: np.ndarray  #: (K, 2) their velocities
+    slot_q: np.ndarray  #: (2, N) slots at the stage's time (curved path, formation changes)
+    slot_p: np.ndarray  #: (2, N) their velocities
+    slot_a: np.ndarray  #: (2, N) their accelerations
 
 
 @jit
@@ -109,7 +120,38 @@ def new_work(ep, dt):
                 new_cells(n),
                 weight_coefficients(dt, leak), weight_coefficients(dt / SUBSTEPS, leak),
                 z3.copy(), z3.copy(), z3.copy(), np.zeros((6, n)), z3.copy(), z3.copy(),
-                np.zeros(n), np.zeros(n), z3.copy(), z3.copy(), z3.copy(), ep.current.copy())
+                np.zeros(n), np.zeros(n), z3.copy(), z3.copy(), z3.copy(), ep.current.copy(),
+                np.zeros(4 * n + 16, np.int64), np.zeros(4 * n + 16, np.int64),
+                np.zeros(4 * n + 16), ep.obstacles.copy(), np.zeros((ep.obstacles.shape[0], 2)),
+                np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)))
+
+
+@jit_stage
+def obstacles_at(t, ep, ws):
+    """The obstacles [O_x, O_y, R_k] (K, 3) at time t: the fixed ones of ep, or the moving
+    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity)."""
+    if ep.use_moving:
+        obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
+                       ep.obstacle_points, ep.obstacle_velocity, ws.obstacles,
+                       ws.obstacle_velocity)
+        return ws.obstacles
+    return ep.obstacles
+
+
+@jit_stage
+def slots_at(t, ep, ws):
+    """The slots at time t into ws.slot_q, slot_p, slot_a: the TRP on its path
+    (formation.paths) or on the line, the formation's shape through its changes
+    (formation.reference.slot_states)."""
+    if ep.use_path:
+        qx, qy, vx, vy, ax, ay, psi, w, wd = path_point(t, ep.path_speed, ep.path)
+    else:
+        qx = ep.ref_position[0] + ep.ref_velocity[0] * t
+        qy = ep.ref_position[1] + ep.ref_velocity[1] * t
+        vx, vy, ax, ay, psi, w, wd = (ep.ref_velocity[0], ep.ref_velocity[1], 0.0, 0.0,
+                                      ep.ref_heading, 0.0, 0.0)
+    slot_states(t, qx, qy, vx, vy, ax, ay, psi, w, wd, ep.offsets, ep.change_times,
+                ep.change_blend, ep.change_offsets, ws.slot_q, ws.slot_p, ws.slot_a)
 
 
 @jit_stage
@@ -117,10 +159,14 @@ def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
     v = ws.vs[s]
     d = ws.dv[s]
+    obstacles = obstacles_at(t, ep, ws)
+    if ep.general_slots:
+        slots_at(t, ep, ws)
     vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
-              ep.ref_velocity, ep.obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy,
+              ep.ref_velocity, obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy,
               ep.saddle_gain, ep.cos_saddle, ep.use_cells, ws.rep, ws.cells, d[VSP_P:VSP_P + 2],
-              d[VSP_PSI])
+              d[VSP_PSI], ws.obstacle_velocity, ep.braking, ep.inv_2a, ep.general_slots,
+              ws.slot_q, ws.slot_p, ws.slot_a, ep.feedforward)
     for a in range(2):  # q_dot = p
         for i in range(v.shape[1]):
             d[VSP_Q + a, i] = v[VSP_P + a, i]
@@ -370,5 +416,5 @@ def rhs(t, x, ep):
     return x_dot, out
 
 
-__all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "vehicle_stage",
+__all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "obstacles_at", "vehicle_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

@@ -155,5 +155,68 @@ def closest_pair_cells(pos, radius, cl):
     return bd, bi, bj
 
 
+@jit
+def _keep_pair(i0, j0, d, pi, pj, pd, m):
+    """Append pair (min, max) at distance d to the lists if there is room; the new count."""
+    if m < pi.shape[0]:
+        pi[m] = min(i0, j0)
+        pj[m] = max(i0, j0)
+        pd[m] = d
+        return m + 1
+    return m
+
+
+@jit
+def _sort_pairs(pi, pj, pd, m):
+    """Insertion sort of the first m pairs by (i, j): the order does not depend on how they
+    were found (all pairs or the cell list)."""
+    for a in range(1, m):
+        i, j, d = pi[a], pj[a], pd[a]
+        b = a - 1
+        while b >= 0 and (pi[b] > i or (pi[b] == i and pj[b] > j)):
+            pi[b + 1], pj[b + 1], pd[b + 1] = pi[b], pj[b], pd[b]
+            b -= 1
+        pi[b + 1], pj[b + 1], pd[b + 1] = i, j, d
+
+
+@jit
+def pairs_within(pos, radius, use_cells, cl, pi, pj, pd):
+    """Every pair (i < j) of ``pos`` (2, N) at distance < ``radius`` into ``pi``, ``pj``,
+    ``pd`` (capacity C: the first C found are kept), sorted by (i, j); returns how many were
+    kept. Through the cell list when ``use_cells`` (and it can be built), else all pairs."""
+    n = pos.shape[1]
+    nx, ny = 0, 0
+    if use_cells:
+        nx, ny, _, _, _ = build_cells(pos, radius, cl)
+    m = 0
+    if nx == 0:
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = pos[0, i] - pos[0, j]
+                dy = pos[1, i] - pos[1, j]
+                d = np.sqrt(dx * dx + dy * dy)
+                if d < radius:
+                    m = _keep_pair(i, j, d, pi, pj, pd, m)
+    else:
+        for cy in range(ny):
+            for cx in range(nx):
+                c = cy * nx + cx
+                for a in range(cl.start[c], cl.start[c + 1]):
+                    i0 = cl.order[a]
+                    for nb in range(-1, 4):  # own cell (later points), then the half stencil
+                        c2 = c if nb < 0 else neighbour_cell(cx, cy, nb, nx, ny)
+                        if c2 < 0:
+                            continue
+                        for b in range(a + 1 if nb < 0 else cl.start[c2], cl.start[c2 + 1]):
+                            j0 = cl.order[b]
+                            dx = pos[0, i0] - pos[0, j0]
+                            dy = pos[1, i0] - pos[1, j0]
+                            d = np.sqrt(dx * dx + dy * dy)
+                            if d < radius:
+                                m = _keep_pair(i0, j0, d, pi, pj, pd, m)
+    _sort_pairs(pi, pj, pd, m)
+    return m
+
+
 __all__ = ["Cells", "new_cells", "build_cells", "neighbour_cell", "closest_pair_all",
-           "closest_pair_cells"]
+           "closest_pair_cells", "pairs_within"]

@@ -189,13 +189,26 @@ def saddle_tangent(qx, qy, qsx, qsy, psx, psy, ax, ay, nx, ny, cx, cy, radius, c
 
 
 @jit
+def braking_distance(relx, rely, rho, vx, vy, wx, wy, inv_2a):
+    """The distance the VSP needs to stop its approach to a moving obstacle, v_RO^2 / (2
+    a_max), v_RO = -(v - w) . n the speed toward it (0 when moving away): the velocity term
+    of Ge and Cui (2002)."""
+    v_ro = -((vx - wx) * relx + (vy - wy) * rely) / rho
+    return v_ro * v_ro * inv_2a if v_ro > 0.0 else 0.0
+
+
+@jit
 def obstacle_repulsion(qx, qy, qsx, qsy, psx, psy, ax, ay, obstacles, k, r_safe, remedy,
-                       saddle_gain, cos_on):
+                       saddle_gain, cos_on, vx, vy, obstacle_velocity, braking, inv_2a):
     """s_ik of eqs. 46-47 summed over the obstacles for one VSP at (qx, qy), m/s^2, with the
     saddle remedy when ``remedy`` is true (slot, slot velocity and attraction as in
     :func:`saddle_tangent`). ``obstacles`` rows are [O_x, O_y, R_k] (m). A VSP inside a disc
     gets no force here: that is a failure the simulator reports, not a state to integrate
-    through."""
+    through. With ``braking`` (``[planner] moving_obstacle_term = "ge_cui"``) the distance of
+    eq. 13 is the distance left after braking the approach, X = max(d - v_RO^2/(2 a_max),
+    d/10) (:func:`braking_distance`; VSP velocity (vx, vy), obstacle velocities (K, 2),
+    ``inv_2a`` = 1/(2 a_max)): the field reaches further and pushes harder toward an
+    obstacle closing in, and is the printed one for a VSP moving away."""
     ox = 0.0
     oy = 0.0
     for kk in range(obstacles.shape[0]):
@@ -203,6 +216,9 @@ def obstacle_repulsion(qx, qy, qsx, qsy, psx, psy, ax, ay, obstacles, k, r_safe,
         rely = qy - obstacles[kk, 1]
         rho = np.sqrt(relx ** 2 + rely ** 2)
         d = rho - obstacles[kk, 2]
+        if braking and d > 0.0:
+            d = max(d - braking_distance(relx, rely, rho, vx, vy, obstacle_velocity[kk, 0],
+                                         obstacle_velocity[kk, 1], inv_2a), 0.1 * d)
         if not (0.0 < d <= r_safe):
             continue
         nx = relx / rho
@@ -221,4 +237,4 @@ def obstacle_repulsion(qx, qy, qsx, qsy, psx, psy, ax, ay, obstacles, k, r_safe,
 
 
 __all__ = ["potential", "agent_repulsion", "agent_repulsion_cells", "saddle_tangent",
-           "obstacle_repulsion", "REMEDY_NONE", "REMEDY_TANGENTIAL"]
+           "obstacle_repulsion", "braking_distance", "REMEDY_NONE", "REMEDY_TANGENTIAL"]

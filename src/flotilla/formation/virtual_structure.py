@@ -24,7 +24,8 @@ from .reference import reference_point
 
 @jit
 def vsp_input(t, q, p, slot_offset, ref_position, ref_velocity, obstacles, c1, c2, k, r_safe,
-              remedy, saddle_gain, cos_on, use_cells, rep, cl, tau, psi_d_dot):
+              remedy, saddle_gain, cos_on, use_cells, rep, cl, tau, psi_d_dot,
+              obstacle_velocity, braking, inv_2a, general, slot_q, slot_p, slot_a, feedforward):
     """tau_i of eq. 44 (with eqs. 45-47 and the saddle remedy) into ``tau`` (2, N) and
     psi_d_dot into ``psi_d_dot`` (N,) for every VSP at time t. ``q``, ``p`` (2, N) VSP
     positions and velocities, ``slot_offset`` (2, N) R2(psi_r) l_i; ``rep`` (2, N) scratch
@@ -37,14 +38,21 @@ def vsp_input(t, q, p, slot_offset, ref_position, ref_velocity, obstacles, c1, c
     for i in range(q.shape[1]):
         qx = q[0, i]
         qy = q[1, i]
-        qsx = qrx + slot_offset[0, i]
-        qsy = qry + slot_offset[1, i]
+        if general:
+            qsx, qsy, prx, pry = slot_q[0, i], slot_q[1, i], slot_p[0, i], slot_p[1, i]
+        else:
+            qsx = qrx + slot_offset[0, i]
+            qsy = qry + slot_offset[1, i]
         ax = c1 * (qsx - qx) + c2 * (prx - p[0, i])
         ay = c1 * (qsy - qy) + c2 * (pry - p[1, i])
         ox, oy = obstacle_repulsion(qx, qy, qsx, qsy, prx, pry, ax, ay, obstacles, k, r_safe,
-                                    remedy, saddle_gain, cos_on)
+                                    remedy, saddle_gain, cos_on, p[0, i], p[1, i],
+                                    obstacle_velocity, braking, inv_2a)
         tx = ax + rep[0, i] + ox
         ty = ay + rep[1, i] + oy
+        if general and feedforward:  # after the remedy, which reads the attraction alone
+            tx += slot_a[0, i]
+            ty += slot_a[1, i]
         tau[0, i] = tx
         tau[1, i] = ty
         px = p[0, i]

@@ -72,8 +72,9 @@ def _view(pose, vsp, obs):
     return xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
 
 
-def _draw_static(ax, view, obs, r_s) -> None:
-    """Limits, equal aspect and labels of ``ax``, and the obstacles with their R_s reach dotted."""
+def _draw_static(ax, view, obs, r_s) -> list:
+    """Limits, equal aspect and labels of ``ax``, and the obstacles with their R_s reach dotted;
+    returns the (disc, reach) patches of each obstacle."""
     from matplotlib.patches import Circle
 
     x0, x1, y0, y1 = view
@@ -82,9 +83,12 @@ def _draw_static(ax, view, obs, r_s) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("$x$ [m]")
     ax.set_ylabel("$y$ [m]")
+    discs = []
     for x, y, r in obs:
-        ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8))
-        ax.add_patch(Circle((x, y), r + r_s, fill=False, ec="0.4", lw=0.5, ls=":"))
+        discs.append((ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8)),
+                      ax.add_patch(Circle((x, y), r + r_s, fill=False, ec="0.4", lw=0.5,
+                                          ls=":"))))
+    return discs
 
 
 def _moving_artists(ax, n, hull, cmap):
@@ -122,6 +126,25 @@ def _frame_updater(artists, t, pose, vsp, idx, hull, trail, every, size):
         return trails + bodies + [vsps, outline, stamp]
 
     return update
+
+
+def _with_obstacles(update, discs, ds, idx):
+    """``update`` that also moves the obstacle discs to their centres at each frame's sample
+    (dataset.obstacle_centres; fixed obstacles stay)."""
+    from ..dataset import obstacle_centres
+
+    track = obstacle_centres(ds)
+    if not discs or not np.any(track != track[:1]):
+        return update
+
+    def moved(frame):
+        out = update(frame)
+        for k, (disc, reach) in enumerate(discs):
+            disc.set_center(tuple(track[idx[frame], k]))
+            reach.set_center(tuple(track[idx[frame], k]))
+        return out + [p for pair in discs for p in pair]
+
+    return moved
 
 
 def _save(fig, update, frames: int, path: Path, writer, dpi, progress: bool) -> None:
@@ -178,10 +201,11 @@ def animate(results, out, fps: float = 20.0, speed: float = 25.0, dpi: float = 1
         height = min(6.0, max(2.5, c.PAGE_WIDTH * (y1 - y0) / (x1 - x0) + 0.6))
         fig, axes = c.new_figure(c.PAGE_WIDTH, height)
         ax = axes[0, 0]
-        _draw_static(ax, view, obs, r_s)
+        discs = _draw_static(ax, view, obs, r_s)
         artists = _moving_artists(ax, n, hull, cmap)
         ax.set_title(f"{c.label(method, ds)}: AUVs (triangles), VSPs (x), formation outline "
                      "(dashed)")
-        update = _frame_updater(artists, t, pose, vsp, idx, hull, trail, every, size)
+        update = _with_obstacles(_frame_updater(artists, t, pose, vsp, idx, hull, trail,
+                                                every, size), discs, ds, idx)
         _save(fig, update, len(idx), path, writer, dpi, progress)
     return path

@@ -144,10 +144,7 @@ def fig02_trajectories(results, agent: int = 1, method: str | None = None,
         t = ds["time"].values
         pose = c.values(ds, "pose")
         _paths(ax, ds, agent, pose, c.stride(t.size))
-        for x, y, r in c.obstacles(ds):
-            ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8, zorder=3))
-            ax.add_patch(Circle((x, y), r + float(ds.attrs["safety_radius"]), fill=False,
-                                ec="0.4", lw=0.5, ls=":", zorder=3))
+        _obstacles(ax, ds)
         _outlines(ax, ds, t, pose, instants)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("$x$ [m]")
@@ -158,11 +155,35 @@ def fig02_trajectories(results, agent: int = 1, method: str | None = None,
     return fig
 
 
+def _obstacles(ax, ds) -> None:
+    """The obstacles to scale with their R_s reach dotted; a moving one at its start (light)
+    and its end, its centre's track dashed (dataset.obstacle_centres)."""
+    from matplotlib.patches import Circle
+
+    from ..dataset import obstacle_centres
+
+    track = obstacle_centres(ds)
+    r_s = float(ds.attrs["safety_radius"])
+    for k, (_, _, r) in enumerate(c.obstacles(ds)):
+        path = track[:, k]
+        moving = bool(np.any(path != path[:1]))
+        if moving:
+            ax.plot(path[:, 0], path[:, 1], "--", color="0.35", lw=0.7, zorder=3)
+            ax.add_patch(Circle(tuple(path[0]), r, fc="0.9", ec="0.5", lw=0.5, zorder=3))
+        x, y = path[-1]
+        ax.add_patch(Circle((x, y), r, fc="0.75", ec="0.2", lw=0.8, zorder=3))
+        ax.add_patch(Circle((x, y), r + r_s, fill=False, ec="0.4", lw=0.5, ls=":", zorder=3))
+
+
 def _obstacle_active(ds, k: int) -> np.ndarray:
-    """Per saved sample: some VSP within R_s of obstacle k's boundary (its repulsion acts)."""
-    ox, oy, r = c.obstacles(ds)[k]
+    """Per saved sample: some VSP within R_s of obstacle k's boundary (its repulsion acts),
+    with the obstacle where it was at that sample."""
+    from ..dataset import obstacle_centres
+
+    r = c.obstacles(ds)[k][2]
+    centre = obstacle_centres(ds)[:, k]
     q = ds["vsp_position"].values
-    d = np.hypot(q[..., 0] - ox, q[..., 1] - oy) - r
+    d = np.hypot(q[..., 0] - centre[:, None, 0], q[..., 1] - centre[:, None, 1]) - r
     return (d <= float(ds.attrs["safety_radius"])).any(axis=1)
 
 
@@ -243,9 +264,13 @@ def fig03_obstacle_distances(results, agent: int = 1, method: str | None = None,
         t = ds["time"].values
         s = c.stride(t.size)
         pose = c.values(ds, "pose")
-        for k, (ox, oy, r) in enumerate(obs):
+        from ..dataset import obstacle_centres
+
+        centres = obstacle_centres(ds)  # (T, K, 2): moving obstacles where they were
+        for k, (_, _, r) in enumerate(obs):
             ax = axes[k, 0]
-            d = np.hypot(pose[:, :, 0] - ox, pose[:, :, 1] - oy)
+            d = np.hypot(pose[:, :, 0] - centres[:, k, None, 0],
+                         pose[:, :, 1] - centres[:, k, None, 1])
             _per_agent(ax, t[::s], d[::s], ds, agent)
             ax.axhline(r, color=REF, lw=1.0, label="$R_k$" if k == 0 else None)
             ax.axhline(r + float(ds.attrs["safety_radius"]), color=REF, lw=0.6, ls=":")

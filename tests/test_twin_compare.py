@@ -160,6 +160,12 @@ SMALL_FLEET_MOWER = (SMALL_FLEET.replace(
     "spacing = 40.0\nlegs = 3\ntransition_length = 6.0\ntransition_shape = \"clothoid\"\n"
     "speed = 1.0\n").replace("[planner]\n", "[planner]\nfeedforward = false\n"))
 
+# ... with the safety-barrier filter (its SPEM prediction, the obstacles as barriers, a robust
+# margin), hulls of 0.5 m: agents 0 and 1, 1-4.5 m apart, meet their barrier in some states.
+SMALL_FLEET_SAFE = (SMALL_FLEET + "\n[safety]\nfilter = \"barrier\"\nmargin = 0.5\nk1 = 4.0\n"
+                    "k0 = 4.0\nprediction = \"spem\"\nrobust_margin = 0.2\n"
+                    "\n[vehicle]\nradius = 0.5\n")
+
 # ... and a heterogeneous fleet: every agent its own M and damping (the controller knows
 # each agent's own M).
 SMALL_FLEET_HETERO = (SMALL_FLEET_OCEAN + "\n[vehicle]\nmass = [[215.0, 215.0, 80.0], "
@@ -403,7 +409,8 @@ CASES = [("paper", None, 6, (0.0, 320.0)),
          ("small-drift", SMALL_FLEET_DRIFT, 5, (0.0, 20.0)),
          ("small-moving", SMALL_FLEET_MOVING, 5, (0.0, 20.0)),
          ("small-circle", SMALL_FLEET_CIRCLE, 5, (0.0, 20.0)),
-         ("small-mower", SMALL_FLEET_MOWER, 5, (0.0, 30.0))]
+         ("small-mower", SMALL_FLEET_MOWER, 5, (0.0, 30.0)),
+         ("small-safe", SMALL_FLEET_SAFE, 8, (0.0, 20.0))]
 
 
 @pytest.fixture(scope="module")
@@ -696,3 +703,23 @@ def test_short_run_with_the_world_on_matches_twin(base_params, name):
         assert not np.array_equal(got["current_offset"], start["current_offset"])
     elif name == "small-lag":
         assert np.max(np.abs(got["thrust"])) > 0.0 and np.max(np.abs(got["windup"])) > 0.0
+
+
+def test_the_safe_case_exercises_the_filter(base_params):
+    """At the compared states of the small-safe case the filter changes the command of some
+    agents and leaves others bit for bit (both branches), and the twin agrees (above)."""
+    p = base_params["small-safe"]
+    ep = prepare(p)
+    assert ep.use_safety and ep.safety_spem
+    rng = np.random.default_rng([20240531, 0, len("small-safe")])
+    changed = kept = 0
+    for _ in range(8):
+        t = float(rng.uniform(0.0, 20.0))
+        x = random_state(p, t, rng)
+        a = rhs(t, x, ep)[1].control
+        b = rhs(t, x, prepare(p._replace(safety=0)))[1].control
+        diff = np.any(a[:, :2] != b[:, :2], axis=1)
+        changed += int(diff.sum())
+        kept += int((~diff).sum())
+        np.testing.assert_array_equal(a[:, 2], b[:, 2])  # the yaw command is never touched
+    assert changed > 0 and kept > 0

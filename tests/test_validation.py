@@ -14,7 +14,7 @@ from flotilla import FlotillaError, ScenarioError
 from flotilla.scenario import PAPER_OFFSETS, SCHEMA, from_dict, random_initial_poses
 
 SECTIONS = ("simulation, reference, formation, initial, vehicle, planner, funnel, controller, "
-            "differentiator, learning, current, actuator, sensors, rbf, obstacle")
+            "differentiator, learning, current, actuator, sensors, safety, rbf, obstacle")
 SIM_KEYS = ("duration, dt, method, save_interval, transient, settle_band, stall_speed, "
             "stall_time, stall_ends_run, checkpoint_interval, collision_ends_run")
 #: Two agents and no obstacles: small scenarios whose initial state is easy to place.

@@ -242,6 +242,85 @@ def measurement_noise(t_sample, n, p):
     return out
 
 
+def qp_kkt(a0, G, b, tol=1e-9):
+    """min |a - a0|^2 s.t. G a >= b (2 unknowns) by the KKT conditions: for each set S of at
+    most 2 rows, a = a0 + G_S^T lam with G_S a = b_S; the answer is the one with lam >= 0 that
+    meets every row (to tol of the row's scale). None when no set qualifies (infeasible)."""
+    import itertools as it
+
+    scale = 1.0 + np.abs(a0).max() + np.max(np.abs(b) / np.maximum(np.linalg.norm(G, axis=1),
+                                                                1e-300), initial=0.0)
+    rows = range(len(b))
+    for size in (0, 1, 2):
+        for S in it.combinations(rows, size):
+            S = list(S)
+            if size == 0:
+                a = a0.copy()
+                lam = np.zeros(0)
+            else:
+                GS = G[S]
+                K = GS @ GS.T
+                if abs(np.linalg.det(K)) < 1e-12 * np.max(np.abs(K)) ** size:
+                    continue
+                lam = np.linalg.solve(K, b[S] - GS @ a0)
+                a = a0 + GS.T @ lam
+            if np.all(lam >= -tol) and np.all(G @ a - b >= -tol * scale *
+                                              np.linalg.norm(G, axis=1)):
+                return a
+    return None
+
+
+def safety_on(p) -> bool:
+    return int(getattr(p, "safety", 0)) == 1
+
+
+def safety_filter(pose, nu, nu_hat, f_hat, mu, t, p):
+    """The decentralised barrier filter (Wang, Ames, Egerstedt 2017; exponential CBF of
+    relative degree 2) on the surge and sway command, written from docs/safety.md: per agent
+    the QP min |a - a_nom|^2 over its half of every pair barrier and its obstacle barriers,
+    a_nom = R(psi) (f_hat + d + M^-1 mu + r J nu) (d: the SPEM's correction with prediction
+    'spem'); the agents it changes get mu_uv = M (R^T a - f_hat - d - r J nu)."""
+    n = pose.shape[0]
+    mass = np.broadcast_to(np.asarray(p.mass, float).reshape(-1, 3), (n, 3))
+    x, psi = pose[:, :2], pose[:, 2]
+    d = np.zeros((n, 3))
+    if int(getattr(p, "safety_prediction", 0)) == 1:
+        chi = nu - nu_hat
+        d = p.k3 * chi + p.kc3 * p.lx ** p.kr * sig(chi, p.kr)
+    spin = np.stack([-nu[:, 2] * nu[:, 1], nu[:, 2] * nu[:, 0]], axis=-1)  # r J [u, v]
+    body = f_hat[:, :2] + d[:, :2] + mu[:, :2] / mass[:, :2] + spin
+    v = rotate(psi, np.column_stack([nu[:, :2], np.zeros(n)]))[:, :2]
+    a_nom = rotate(psi, np.column_stack([body, np.zeros(n)]))[:, :2]
+    radius = np.broadcast_to(np.asarray(p.hull_radius, float), (n,))
+    obs, w = obstacles_at(t, p)
+    k0, k1, eps = p.safety_k0, p.safety_k1, p.safety_robust
+    out = mu.copy()
+    for i in range(n):
+        G, b = [], []
+        for j in range(n):
+            if j != i:
+                dx, dv = x[i] - x[j], v[i] - v[j]
+                h = dx @ dx - (radius[i] + radius[j] + p.safety_margin) ** 2
+                G.append(dx)
+                b.append(-(dv @ dv + 0.5 * k1 * 2 * (dx @ dv) + 0.5 * k0 * h) / 2
+                         + eps * np.linalg.norm(dx))
+        if bool(getattr(p, "safety_obstacles", True)):
+            for k in range(obs.shape[0]):
+                dx, dv = x[i] - obs[k, :2], v[i] - w[k]
+                h = dx @ dx - (obs[k, 2] + radius[i] + p.safety_margin) ** 2
+                G.append(dx)
+                b.append(-(dv @ dv + 0.5 * k1 * 2 * (dx @ dv) + 0.5 * k0 * h)
+                         + eps * np.linalg.norm(dx))
+        G, b = np.array(G).reshape(-1, 2), np.array(b)
+        if np.all(G @ a_nom[i] >= b):
+            continue  # the filter leaves this agent alone
+        a = qp_kkt(a_nom[i], G, b)
+        assert a is not None, "twin: infeasible safety QP (compare feasible states only)"
+        body_a = rotate(np.array([-psi[i]]), np.array([[a[0], a[1], 0.0]]))[0, :2]
+        out[i, :2] = mass[i, :2] * (body_a - f_hat[i, :2] - d[i, :2] - spin[i])
+    return out
+
+
 def sensors_on(p) -> bool:
     return bool(np.any(np.asarray(getattr(p, "pose_std", np.zeros(3))) > 0)
                 or np.any(np.asarray(getattr(p, "velocity_std", np.zeros(3))) > 0)
@@ -638,6 +717,8 @@ def rhs(t, s, p, t_sample=None):
     phi = rbf(nu, p)
     f_hat = nn_output(s["weights"], phi)
     mu = control_law(psi, f_hat, nu_f, z1, h, e2, p)
+    if safety_on(p):  # the least change of the command that keeps the barriers
+        mu = safety_filter(pose, nu, s["nu_hat"], f_hat, mu, t, p)
 
     # plant (eq. 41) in the current, with the thrusters' limits and lag; SPEM (eq. 53) with
     # the applied force; weights (eq. 54), indexes (sec. 6)

@@ -100,7 +100,8 @@ def monitor_at(M, b):
                    M.stall_timer[b], M.stall_onset[b], M.max_heading_rate[b], M.max_control[b],
                    M.grid_out_late[b], M.saturated_time[b], M.max_applied[b],
                    M.control_energy[b], M.measured_outside[b], M.collision_events[b],
-                   M.collision_count[b], M.collision_seen[b])
+                   M.collision_count[b], M.collision_seen[b], M.safety_time[b],
+                   M.safety_infeasible[b])
 
 
 def _at(stacked: NamedTuple, b: int) -> NamedTuple:

@@ -57,6 +57,9 @@ def actuator_metrics(mon, t_end: float) -> dict:
                                for x in mon.saturated_time],
         "control_energy": [float(x) for x in mon.control_energy],
         "measured_outside_funnel_time": [float(x) for x in mon.measured_outside],
+        "safety_active_fraction": [round(min(1.0, float(x) / t_end), 12) if t_end > 0 else 0.0
+                                   for x in mon.safety_time],
+        "safety_infeasible_time": [float(x) for x in mon.safety_infeasible],
     }
 
 

@@ -100,6 +100,13 @@ class Params(NamedTuple):
     path: tuple | None = None
     path_speed: float = 1.0  #: speed along the path, m/s
     feedforward: bool = True  #: the slot's acceleration enters eq. 44 (curved path, changes)
+    safety: int = 0  #: 1: the safety-barrier filter (control.safety)
+    safety_margin: float = 0.5  #: m, added to r_i + r_j
+    safety_k0: float = 25.0  #: 1/s^2
+    safety_k1: float = 10.0  #: 1/s
+    safety_obstacles: bool = True  #: the obstacle discs are barriers too
+    safety_robust: float = 0.0  #: robust margin, m/s^2
+    safety_prediction: int = 1  #: 0: f_hat (the network); 1: f_hat + the SPEM's correction
     #: formation changes: (C,) times, (C,) blend times, (C, N, 2) offsets after each change
     change_times: np.ndarray = np.zeros(0)
     change_blend: np.ndarray = np.zeros(0)

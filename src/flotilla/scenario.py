@@ -292,6 +292,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         length=6, lo=0.0, hi=100.0),
         "bias_time_constant": _f(100.0, "s", "correlation time of the bias", hi=1e7, **POS),
     },
+    "safety": {
+        "filter": Key("str", "none", "", "'barrier' = the decentralised safety-barrier filter "
+                      "on the commanded motion (Wang, Ames and Egerstedt 2017; "
+                      "docs/safety.md); 'none' = the paper", choices=("none", "barrier")),
+        "margin": _f(0.5, "m", "added to the two hull radii: the barrier keeps centres "
+                     "r_i + r_j + margin apart", lo=0.0, hi=1e3),
+        "k0": _f(25.0, "1/s^2", "barrier gain k0 of h'' + k1 h' + k0 h >= 0", hi=1e4, **POS),
+        "k1": _f(10.0, "1/s", "barrier gain k1 (k1^2 >= 4 k0: real roots)", hi=1e4, **POS),
+        "include_obstacles": Key("bool", True, "", "also keep the AUVs (hull radius + "
+                                 "margin) off the obstacle discs"),
+        "robust_margin": _f(0.0, "m/s^2", "bound on the acceleration the filter cannot "
+                            "predict (learned-dynamics error): each row tightened by it",
+                            lo=0.0, hi=1e3),
+        "prediction": Key("str", "spem", "", "the unknown f in the filter's prediction "
+                          "of the acceleration: 'network' = W^T phi; 'spem' = W^T phi plus "
+                          "the SPEM's correction k3 chi + kc3 lx^kr sig(chi)^kr (eq. 53)",
+                          choices=("spem", "network")),
+    },
     "rbf": {
         "nodes": Key("ints", [7, 7, 3], "", "grid nodes along u, v, r (147 in the paper)",
                      length=3, lo=1, hi=64),
@@ -557,6 +575,11 @@ def _world_params(v: dict) -> dict:
         anti_windup_gain=ac["anti_windup_gain"],
         anti_windup_threshold=ac["anti_windup_threshold"],
         hull_radius=np.array(v["vehicle"]["radius"], float).reshape(-1),
+        safety=int(v["safety"]["filter"] == "barrier"), safety_margin=v["safety"]["margin"],
+        safety_k0=v["safety"]["k0"], safety_k1=v["safety"]["k1"],
+        safety_obstacles=bool(v["safety"]["include_obstacles"]),
+        safety_robust=v["safety"]["robust_margin"],
+        safety_prediction=int(v["safety"]["prediction"] == "spem"),
         moving_obstacle_term=int(v["planner"]["moving_obstacle_term"] == "ge_cui"),
         max_deceleration=v["planner"]["max_deceleration"])
 
@@ -855,6 +878,10 @@ def _vehicle_checks(ck: _Checker, v: dict) -> None:
     if v["sensors"]["rate"] * dt > 1.0 + 1e-9:
         ck.fail("sensors.rate", v["sensors"]["rate"],
                 f"0 (every step) or <= 1/simulation.dt = {1.0 / dt:g} Hz")
+    sf = v["safety"]
+    if sf["k1"] ** 2 < 4.0 * sf["k0"]:
+        ck.fail("safety.k1", sf["k1"], f">= 2 sqrt(safety.k0) = {2.0 * math.sqrt(sf['k0']):g} "
+                "1/s (real roots of s^2 + k1 s + k0: the barrier's guarantee needs them)")
     ac = v["actuator"]
     if 0.0 < ac["time_constant"] < dt:
         ck.fail("actuator.time_constant", ac["time_constant"],

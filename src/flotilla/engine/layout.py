@@ -219,6 +219,8 @@ class Monitor(NamedTuple):
     collision_events: np.ndarray
     collision_count: np.ndarray  #: (1,) int64 overlaps begun (also beyond the capacity)
     collision_seen: np.ndarray  #: (COLLISION_CAPACITY,) bool scratch of one step's check
+    safety_time: np.ndarray  #: (N,) time the safety filter changed the agent's command, s
+    safety_infeasible: np.ndarray  #: (N,) time its barriers could not all be met, s
 
 
 #: How many hull overlaps a run keeps in detail (metrics.json ``collisions``); more are
@@ -233,7 +235,7 @@ def new_monitor(n: int, k: int) -> Monitor:
         np.full(1, np.inf), np.zeros(n), np.zeros(n), np.full(n, np.nan), np.zeros(n),
         np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n),
         np.full((COLLISION_CAPACITY, 6), np.nan), np.zeros(1, np.int64),
-        np.zeros(COLLISION_CAPACITY, np.bool_))
+        np.zeros(COLLISION_CAPACITY, np.bool_), np.zeros(n), np.zeros(n))
 
 
 class Record(NamedTuple):
@@ -377,6 +379,13 @@ class EngineParams(NamedTuple):
     change_blend: np.ndarray  #: (C,) their blend times, s
     change_offsets: np.ndarray  #: (C, N, 2) the offsets after each change, m
     feedforward: bool  #: the slot's acceleration enters eq. 44
+    use_safety: bool  #: the safety-barrier filter on the commanded motion (control.safety)
+    safety_margin: float  #: m
+    safety_k0: float  #: 1/s^2
+    safety_k1: float  #: 1/s
+    safety_obstacles: bool
+    safety_robust: float  #: m/s^2
+    safety_spem: bool  #: predict the acceleration with the SPEM's correction (eq. 53) too
 
 
 def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
@@ -468,7 +477,9 @@ def _slot_fields(p, f64):
     return (general, use_path, type(table)(*[f64(a) for a in table]), float(p.path_speed),
             float(p.ref_heading), f64(p.offsets), times,
             f64(np.asarray(p.change_blend, np.float64).reshape(-1)), changes,
-            bool(p.feedforward))
+            bool(p.feedforward), bool(p.safety == 1), float(p.safety_margin),
+            float(p.safety_k0), float(p.safety_k1), bool(p.safety_obstacles),
+            float(p.safety_robust), bool(p.safety_prediction == 1))
 
 
 __all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",

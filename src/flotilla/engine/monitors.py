@@ -275,6 +275,12 @@ def check(t, x, dt, ep, w, mon, ws):
                       mon)
     if ep.use_sensors:
         sensor_monitors(dt, ws.e_raw, m, mon)
+    if ep.use_safety:
+        for i in range(ws.safe_status.shape[0]):
+            if ws.safe_status[i] != 0:
+                mon.safety_time[i] += dt
+            if ws.safe_status[i] == 2:
+                mon.safety_infeasible[i] += dt
     if stalled >= 0 and w.stall_ends_run:
         return VSP_STALLED, stalled, -1, active
     return OK, -1, -1, active

@@ -38,12 +38,13 @@ from ..learning.composite import (feature_dots, learning_signal, network_output,
                                   weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..control.anti_windup import auxiliary_rate, compensated_virtual_control
+from ..control.safety import safety_filter_robust, scratch_rows
 from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
                              relative_velocity, step_variation)
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from ..vmath import cos_sin, jit, jit_stage
+from ..vmath import cos_sin, jit, jit_stage, sig
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
@@ -102,6 +103,14 @@ class Work(NamedTuple):
     slot_q: np.ndarray  #: (2, N) slots at the stage's time (curved path, formation changes)
     slot_p: np.ndarray  #: (2, N) their velocities
     slot_a: np.ndarray  #: (2, N) their accelerations
+    safe_x: np.ndarray  #: (2, N) earth-frame positions the safety filter sees, m
+    safe_v: np.ndarray  #: (2, N) earth-frame velocities, m/s
+    safe_a: np.ndarray  #: (2, N) nominal earth-frame accelerations, m/s^2
+    safe_out: np.ndarray  #: (2, N) filtered accelerations
+    safe_status: np.ndarray  #: (N,) int64 0 inactive, 1 active, 2 infeasible (control.safety)
+    safe_G: np.ndarray  #: (M, 2) scratch rows of the filter's QPs
+    safe_b: np.ndarray  #: (M,)
+    safe_d: np.ndarray  #: (2, N) the SPEM's correction added to f_hat (safety.prediction)
 
 
 @jit
@@ -123,7 +132,12 @@ def new_work(ep, dt):
                 np.zeros(n), np.zeros(n), z3.copy(), z3.copy(), z3.copy(), ep.current.copy(),
                 np.zeros(4 * n + 16, np.int64), np.zeros(4 * n + 16, np.int64),
                 np.zeros(4 * n + 16), ep.obstacles.copy(), np.zeros((ep.obstacles.shape[0], 2)),
-                np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)))
+                np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)),
+                np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)),
+                np.zeros(n, np.int64),
+                np.zeros((scratch_rows(n, ep.obstacles.shape[0], True, np.inf), 2)),
+                np.zeros(scratch_rows(n, ep.obstacles.shape[0], True, np.inf)),
+                np.zeros((2, n)))
 
 
 @jit_stage
@@ -206,7 +220,47 @@ def index_rates(t, e, f, f_hat, out):
 
 
 @jit_stage
-def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_in):
+def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
+    """The safety-barrier filter (control.safety) on the commanded motion, in place on
+    ws.acc = M^-1 mu: each agent's earth-frame position, velocity and nominal acceleration
+    as the controller sees them, a = R(psi) (f_hat + M^-1 mu + r J [u, v]) with the network's
+    f_hat for the unknown f (J = rotation by +90 deg), filtered, and the surge and sway
+    command of an agent the filter changed turned back: M^-1 mu = R(psi)^T a - f_hat - r J nu.
+    The yaw command is left alone; an agent the filter leaves (status 0) keeps its command
+    bit for bit."""
+    if ep.safety_spem:  # the SPEM's estimate of what f_hat misses (eq. 53)
+        for a in range(2):
+            for i in range(nu_in.shape[1]):
+                x = nu_in[a, i] - nu_hat[a, i]
+                ws.safe_d[a, i] = ep.k3 * x + ep.kc3_lx * sig(x, ep.kr)
+    for i in range(nu_in.shape[1]):
+        c, sn = cos_in[i], sin_in[i]
+        u, v, r = nu_in[0, i], nu_in[1, i], nu_in[2, i]
+        ws.safe_x[0, i] = pose_in[0, i]
+        ws.safe_x[1, i] = pose_in[1, i]
+        ws.safe_v[0, i] = c * u - sn * v
+        ws.safe_v[1, i] = sn * u + c * v
+        bu = ws.f_hat[0, i] + ws.safe_d[0, i] + ws.acc[0, i] - r * v
+        bv = ws.f_hat[1, i] + ws.safe_d[1, i] + ws.acc[1, i] + r * u
+        ws.safe_a[0, i] = c * bu - sn * bv
+        ws.safe_a[1, i] = sn * bu + c * bv
+    obstacles = obstacles_at(t, ep, ws)
+    safety_filter_robust(ws.safe_x, ws.safe_v, ws.safe_a, ep.hull_radius, ep.safety_margin,
+                         obstacles, ws.obstacle_velocity, ep.safety_obstacles, ep.safety_k0,
+                         ep.safety_k1, ws.safe_G, ws.safe_b, ws.safe_out, ws.safe_status,
+                         ep.safety_robust, np.inf)
+    for i in range(nu_in.shape[1]):
+        if ws.safe_status[i] != 0:
+            c, sn = cos_in[i], sin_in[i]
+            ax, ay = ws.safe_out[0, i], ws.safe_out[1, i]
+            ws.acc[0, i] = (c * ax + sn * ay - ws.f_hat[0, i] - ws.safe_d[0, i]
+                            + nu_in[2, i] * nu_in[1, i])
+            ws.acc[1, i] = (-sn * ax + c * ay - ws.f_hat[1, i] - ws.safe_d[1, i]
+                            - nu_in[2, i] * nu_in[0, i])
+
+
+@jit_stage
+def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_in, pose_in):
     """kk[s] from the stage values y, given what the controller sees: the velocity nu_in, the
     heading's cos_in and sin_in and the tracking error e_in (the true ones, or the measured
     ones with [sensors]). The plant (eq. 41) moves with the true state of y and the applied
@@ -227,6 +281,8 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
         nu_c = ws.nu_cz
     control_law(nu_in, nu_c, ws.f_hat, nu_f, cos_in, sin_in, ws.z, ws.h_inv, ep.k2, ep.kc2,
                 ep.kr, ws.e2, ws.acc)  # eq. 50
+    if ep.use_safety:  # the least change of the command that keeps the barriers
+        safety_stage(t, pose_in, nu_in, y[NU_HAT:NU_HAT + 3], cos_in, sin_in, ep, ws)
     acc = thrusters(y, ep, ws, k)
     kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
     if ep.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
@@ -285,9 +341,10 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
         tracking_error(ws.pose_m, v[VSP_Q:VSP_Q + 3], ws.e_raw)
         keep_inside(ws.e_raw, m, ws.e_m)
         measured_stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, ws.nu_m, ws.cos_m,
-                            ws.sin_m, ws.e_m)
+                            ws.sin_m, ws.e_m, ws.pose_m)
     else:
-        stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, y[NU:NU + 3], ws.cos, ws.sin, ws.e)
+        stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, y[NU:NU + 3], ws.cos, ws.sin, ws.e,
+                   pose)
 
 
 @jit

@@ -185,14 +185,16 @@ def worker_memory(args) -> dict:
             "samples": r.metrics["saved_samples"]}
 
 
-#: Case f: every key of the ocean, actuator and sensor sections on.
+#: Case f: every key of the ocean, actuator and sensor sections on (the run completes).
 OCEAN = {"current.speed": 0.5, "current.direction": math.pi / 2, "current.speed_std": 0.1,
          "current.direction_std": 0.2, "current.time_constant": 300.0,
          "actuator.max_force": [5000.0, 5000.0, 5000.0], "actuator.time_constant": 0.1,
          "actuator.max_rate": [5e4, 5e4, 5e4], "actuator.anti_windup": "auxiliary",
-         "sensors.pose_std": [0.5, 0.5, 0.0175], "sensors.velocity_std": [0.01, 0.01, 0.002],
-         "sensors.rate": 10.0, "sensors.bias_std": [0.5, 0.5, 0.01, 0.005, 0.005, 0.0],
+         "sensors.pose_std": [0.1, 0.1, 0.005], "sensors.velocity_std": [0.005, 0.005, 0.001],
+         "sensors.rate": 10.0, "sensors.bias_std": [0.1, 0.1, 0.002, 0.002, 0.002, 0.0],
          "sensors.bias_time_constant": 300.0}
+# (noise a fifth of docs/robustness.md's "typical" levels: at those every paper run leaves the
+# funnel of floor 1 m within a minute, and a timing of a failed run says nothing)
 
 
 def _ocean(duration):

@@ -588,6 +588,147 @@ def cmd_animate(args) -> int:
     return EXIT_OK
 
 
+def _studies(command):
+    """A ``sweep`` or ``tune`` command with the errors of studies turned into one line and
+    the exit code of the other commands (2: a bad study file, option or folder; 4: a task
+    failed on the cluster)."""
+    def call(args) -> int:
+        from .errors import MissingDependencyError
+        from .studies.cluster import ClusterError
+        from .studies.spec import StudyError
+
+        try:
+            return command(args)
+        except StudyError as exc:
+            print(f"flotilla: invalid study: {exc}", file=sys.stderr)
+        except MissingDependencyError as exc:
+            print(f"flotilla: error: {exc}", file=sys.stderr)
+        except ClusterError as exc:
+            print(f"flotilla: error: {exc}; the points finished so far are kept (flotilla "
+                  "sweep --resume continues)", file=sys.stderr)
+            return EXIT_OUTPUT
+        return EXIT_INPUT
+    return call
+
+
+def _scheduler(args):
+    """--scheduler, else the DASK_SCHEDULER_ADDRESS environment variable, else None."""
+    return args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+
+
+def cmd_sweep(args) -> int:
+    """``flotilla sweep STUDY --out DIR`` and ``flotilla sweep --resume DIR [STUDY]``."""
+    from .studies.sweeps import resume_sweep, sweep
+
+    options = dict(scheduler=_scheduler(args), threads=args.threads, chunk=args.chunk,
+                   progress=not args.quiet, figures=not args.no_figures)
+    with StopRequest() as stop:
+        if args.resume is not None:
+            for name in ("out", "force"):
+                if getattr(args, name):
+                    raise ArgumentError(f"--{name}", getattr(args, name), "not with --resume: "
+                                        "the sweep goes on in its folder")
+            result = resume_sweep(args.resume, args.study, stop=stop, **options)
+        else:
+            if args.study is None:
+                raise ArgumentError("STUDY", None, "a study file, or --resume DIR")
+            out = Path(args.out) if args.out else Path("results") / Path(args.study).stem
+            result = sweep(args.study, out, stop=stop, force=args.force, **options)
+    if result.interrupted:
+        print(f"flotilla: interrupted by {stop.name}; {result.n_done} of {result.n_points} "
+              f"points done in {result.out} (flotilla sweep --resume {result.out} continues)",
+              file=sys.stderr)
+        return stop.exit_code or 130
+    if not args.quiet:
+        from .studies.tables import success
+
+        ds = result.dataset
+        failed = int((~success(ds)).sum())
+        n = lambda k, what: f"{k} {what}" + ("" if k == 1 else "s")  # noqa: E731
+        print(f"sweep: {n(result.n_points, 'point')} x {n(ds.sizes['method'], 'method')} x "
+              f"{n(ds.sizes['seed'], 'seed')} = {n(int(ds['status'].size), 'run')} "
+              f"({result.runs_computed} computed now, on {result.where}) in "
+              f"{result.wall_time_s:.1f} s; {failed} failed or collided; results in "
+              f"{result.out} (study.nc, summary.csv, runs.csv"
+              + (")" if args.no_figures else ", figures/)"))
+    return EXIT_OK
+
+
+def cmd_tune(args) -> int:
+    """``flotilla tune TUNE --out DIR``."""
+    from .studies.tuning import tune
+
+    out = Path(args.out) if args.out else Path("results") / Path(args.tune).stem
+    with StopRequest() as stop:
+        result = tune(args.tune, out, scheduler=_scheduler(args), threads=args.threads,
+                      chunk=args.chunk, progress=not args.quiet, stop=stop, force=args.force,
+                      figures=not args.no_figures)
+    if result.interrupted:
+        print(f"flotilla: interrupted by {stop.name}; the history so far is in "
+              f"{out / 'history.csv'}", file=sys.stderr)
+        return stop.exit_code or 130
+    if not args.quiet:
+        c = result.comparison
+        rows = {r["gains"]: r for r in c["rows"]}
+        gain = "n/a" if c["improvement"] is None else f"{100 * c['improvement']:.1f} %"
+        print(f"tune: {len(result.history)} candidates in {result.wall_time_s:.1f} s on "
+              f"{result.where}; tuned " + ", ".join(f"{k} = {v:.4g}" for k, v in
+                                                     result.tuned.items()))
+        print(f"held-out seeds ({len(c['test_seeds'])}): mean {c['objective']} "
+              f"{rows['scenario'][c['objective'] + '_mean']:.4g} -> "
+              f"{rows['tuned'][c['objective'] + '_mean']:.4g} (paired improvement {gain}); "
+              f"successful runs {rows['scenario']['success_rate']:.0%} -> "
+              f"{rows['tuned']['success_rate']:.0%}; results in {out}")
+    return EXIT_OK
+
+
+def _add_study_options(p) -> None:
+    """The options ``sweep`` and ``tune`` share: where the runs go and how they are shown."""
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (tcp://HOST:PORT; default: "
+                        "DASK_SCHEDULER_ADDRESS, else this machine); needs the distributed "
+                        "extra")
+    p.add_argument("--threads", type=int, metavar="N",
+                   help="threads on this machine (default NUMBA_NUM_THREADS, else the CPU "
+                        "cores)")
+    p.add_argument("--chunk", type=int, metavar="RUNS",
+                   help="runs per task (default: the file's chunk, else automatic); the "
+                        "results do not depend on it")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+
+
+def _add_sweep_parser(sub) -> None:
+    """The ``flotilla sweep`` subcommand: a study of many runs."""
+    p = sub.add_parser("sweep", help="run a study: a grid or random points of scenario keys, "
+                       "over methods and seeds", description="Run one run per point x method "
+                       "x seed of a study file (docs/studies.md) into DIR: study.nc, "
+                       "summary.csv, runs.csv and figures; each point is kept as it finishes, "
+                       "and --resume DIR finishes a killed sweep.")
+    p.add_argument("study", nargs="?", help="study TOML file (with --resume: optional, "
+                   "checked against the folder's)")
+    p.add_argument("--out", help="output folder (default results/STUDY-NAME)")
+    p.add_argument("--resume", metavar="DIR", help="go on with the sweep of DIR: only the "
+                   "missing points run")
+    p.add_argument("--force", action="store_true", help="replace a study already in --out")
+    _add_study_options(p)
+    p.set_defaults(func=_studies(cmd_sweep))
+
+
+def _add_tune_parser(sub) -> None:
+    """The ``flotilla tune`` subcommand: CMA-ES over named gains."""
+    p = sub.add_parser("tune", help="tune gains by CMA-ES over training seeds",
+                       description="Tune the gains of a tune file (docs/studies.md) by CMA-ES, "
+                       "one batch per generation, and compare the tuned with the scenario's "
+                       "gains on held-out seeds: DIR/history.csv, tuned.toml, comparison.csv, "
+                       "comparison.json, objective.png.")
+    p.add_argument("tune", help="tune TOML file")
+    p.add_argument("--out", help="output folder (default results/TUNE-NAME)")
+    p.add_argument("--force", action="store_true", help="replace a tuning already in --out")
+    _add_study_options(p)
+    p.set_defaults(func=_studies(cmd_tune))
+
+
 def _add_run_parser(sub) -> None:
     """The ``flotilla run`` subcommand: one scenario, or a seeded batch with --seeds."""
     p = sub.add_parser("run", help="run one scenario", description="Run one scenario and write "
@@ -711,7 +852,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"flotilla {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_add_run_parser, _add_paper_parser, _add_plot_parser, _add_animate_parser,
-                _add_fleet_parser, _add_check_parser):
+                _add_fleet_parser, _add_check_parser, _add_sweep_parser, _add_tune_parser):
         add(sub)
     return parser
 

@@ -640,18 +640,24 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
         return stop.exit_code or 130
     if not args.quiet:
-        from .studies.tables import success
-
-        ds = result.dataset
-        failed = int((~success(ds)).sum())
-        n = lambda k, what: f"{k} {what}" + ("" if k == 1 else "s")  # noqa: E731
-        print(f"sweep: {n(result.n_points, 'point')} x {n(ds.sizes['method'], 'method')} x "
-              f"{n(ds.sizes['seed'], 'seed')} = {n(int(ds['status'].size), 'run')} "
-              f"({result.runs_computed} computed now, on {result.where}) in "
-              f"{result.wall_time_s:.1f} s; {failed} failed or collided; results in "
-              f"{result.out} (study.nc, summary.csv, runs.csv"
-              + (")" if args.no_figures else ", figures/)"))
+        print(_sweep_line(result, args.no_figures))
     return EXIT_OK
+
+
+def _sweep_line(result, no_figures: bool) -> str:
+    """The summary line of a finished sweep."""
+    from .studies.tables import success
+
+    ds = result.dataset
+    failed = int((~success(ds)).sum())
+    n = lambda k, what: f"{k} {what}" + ("" if k == 1 else "s")  # noqa: E731
+    computed = (f"{result.runs_computed} computed now, on {result.where}"
+                if result.runs_computed else "none computed now")
+    return (f"sweep: {n(result.n_points, 'point')} x {n(ds.sizes['method'], 'method')} x "
+            f"{n(ds.sizes['seed'], 'seed')} = {n(int(ds['status'].size), 'run')} "
+            f"({computed}) in {result.wall_time_s:.1f} s; {failed} failed or collided; "
+            f"results in {result.out} (study.nc, summary.csv, runs.csv"
+            + (")" if no_figures else ", figures/)"))
 
 
 def cmd_tune(args) -> int:

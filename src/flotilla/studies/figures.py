@@ -27,7 +27,7 @@ def _frame(ds):
 
     ok = success(ds)
     rate = ok.mean("seed")
-    iae = ds["tracking_iae_mean"].where(ok).mean("seed")
+    iae = ds["tracking_iae_mean"].where(ds["status"] == "completed").mean("seed")
     frame = pd.DataFrame({"success_rate": rate.to_series(), "iae": iae.to_series()})
     frame = frame.reset_index()
     if "point" in ds.dims:
@@ -107,7 +107,7 @@ def _line(ax, rows, a, what, is_grid, ds):
         ax.set_xticks(range(len(ticks)), [_tick(t) for t in ticks], fontsize=8)
     else:
         ax.plot(agg.index, agg.values, "o", ms=4)
-        _log_axes(ax, ds, a)
+        _log_axes(ax, ds, a, None, list(agg.index), None)
     ax.set_xlabel(a)
     ax.set_ylabel(LABELS[what])
     if what == "success_rate":
@@ -131,19 +131,24 @@ def _pair(fig, ax, rows, a, b, what, is_grid, ds):
     else:
         x = [k[0] for k in agg.index]
         y = [k[1] for k in agg.index]
-        im = ax.scatter(x, y, c=agg.values, vmin=vmin, vmax=vmax, cmap="viridis", s=28)
-        _log_axes(ax, ds, a, b)
+        values = np.asarray(agg.values, float)
+        im = ax.scatter(x, y, c=values, vmin=vmin, vmax=vmax, cmap="viridis", s=28,
+                        plotnonfinite=True)  # a point without a value is drawn grey
+        _log_axes(ax, ds, a, b, x, y)
     ax.set_xlabel(a)
     ax.set_ylabel(b)
     fig.colorbar(im, ax=ax, shrink=0.85)
 
 
-def _log_axes(ax, ds, a, b=None) -> None:
-    """Log scales for the keys sampled in log space."""
-    if ds[a].attrs.get("sampled") == "log-uniform":
-        ax.set_xscale("log")
-    if b is not None and ds[b].attrs.get("sampled") == "log-uniform":
-        ax.set_yscale("log")
+def _log_axes(ax, ds, a, b, x, y) -> None:
+    """Log scales for the keys sampled in log space (``x``, ``y``: their values; the limits
+    are set from them, so that points without a value do not leave the axis empty)."""
+    for key, values, set_lim, set_scale in ((a, x, ax.set_xlim, ax.set_xscale),
+                                            (b, y, ax.set_ylim, ax.set_yscale)):
+        if key is not None and ds[key].attrs.get("sampled") == "log-uniform" and values:
+            lo, hi = min(values), max(values)
+            set_lim(lo / 1.2, hi * 1.2)
+            set_scale("log")
 
 
 def _tick(v) -> str:

@@ -164,11 +164,13 @@ def success(ds):
 
 
 def summary(ds):
-    """summary.csv: one row per point and method, aggregated over the seeds (pandas)."""
+    """summary.csv: one row per point and method, aggregated over the seeds (pandas):
+    ``success_rate`` counts the runs that completed without a collision, the ``_avg``
+    columns are means over the runs that completed."""
     import pandas as pd
 
     ok = success(ds)
-    completed = ds.where(ok)
+    completed = ds.where(ds["status"] == "completed")  # a brief hull overlap still tracks
     agg = {"n_runs": ok.count("seed"), "success_rate": ok.mean("seed"),
            "n_failed": (ds["status"] == "failed").sum("seed")}
     for n in ("tracking_iae_mean", "tracking_itae_mean", "learning_iae_mean",

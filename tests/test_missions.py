@@ -186,7 +186,7 @@ def test_on_a_circle_the_formation_keeps_its_shape(circle):
     assert worst < 2 * np.sqrt(2) * 1.0, worst
     assert worst < 0.05, worst  # what the run achieves (well inside the funnel's bound)
     centre = np.linalg.norm(ds.desired_position.values.mean(axis=1) - [0.0, 100.0], axis=-1)
-    np.testing.assert_allclose(centre, 100.0 * np.cos(0.0) * np.ones_like(centre), atol=3.0)
+    np.testing.assert_allclose(centre, 100.0, atol=3.0)
 
 
 def test_without_feedforward_the_circle_lags(circle):

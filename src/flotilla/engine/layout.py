@@ -441,14 +441,13 @@ def _world_fields(p, f64):
         float(p.current_rate), int(p.current_seed), variation,
         float(p.thrust_time_constant), f64(p.max_rate), lag, bool(p.anti_windup >= 1),
         float(p.anti_windup_gain), float(p.anti_windup_threshold), bool(p.anti_windup == 2),
-        *_hull_fields(p, f64))
+        *_hull_fields(p, f64), *_obstacle_fields(p, f64), *_slot_fields(p, f64))
 
 
 def _hull_fields(p, f64):
     n = p.offsets.shape[0]
     radius = f64(np.broadcast_to(np.asarray(p.hull_radius, np.float64), (n,)))
-    return (radius, float(radius.max(initial=0.0)), bool(np.any(radius > 0.0)),
-            *_obstacle_fields(p, f64))
+    return radius, float(radius.max(initial=0.0)), bool(np.any(radius > 0.0))
 
 
 def _obstacle_fields(p, f64):
@@ -462,7 +461,7 @@ def _obstacle_fields(p, f64):
         vel = f64(p.obstacle_velocity)
     moving = bool(np.any(counts > 1) or np.any(vel != 0.0))
     return (wp, f64(times), counts, vel, moving, bool(p.moving_obstacle_term == 1 and moving),
-            float(0.5 / p.max_deceleration), *_slot_fields(p, f64))
+            float(0.5 / p.max_deceleration))
 
 
 def _slot_fields(p, f64):

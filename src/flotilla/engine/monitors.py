@@ -30,10 +30,10 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells, pairs_within
-from ..formation.obstacles import obstacle_state
 from ..vmath import jit
 from .layout import (COLLISION, DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI,
                      VSP_STALLED, unpack)
+from .step import obstacles_at
 
 
 @jit
@@ -255,12 +255,7 @@ def check(t, x, dt, ep, w, mon, ws):
     i, a = funnel_violation(ws.e, m)
     if i >= 0:
         return LEFT_FUNNEL, i, a, False
-    obstacles = ep.obstacles
-    if ep.use_moving:  # the centres at t (formation.obstacles)
-        obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
-                       ep.obstacle_points, ep.obstacle_velocity, ws.obstacles,
-                       ws.obstacle_velocity)
-        obstacles = ws.obstacles
+    obstacles = obstacles_at(t, ep, ws)  # moving obstacles where they are at t
     code, i, k, active = obstacle_check(s, obstacles, ep.r_safe)
     if code != OK:
         return code, i, k, False

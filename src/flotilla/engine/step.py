@@ -244,7 +244,7 @@ def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
         bv = ws.f_hat[1, i] + ws.safe_d[1, i] + ws.acc[1, i] + r * u
         ws.safe_a[0, i] = c * bu - sn * bv
         ws.safe_a[1, i] = sn * bu + c * bv
-    obstacles = obstacles_at(t, ep, ws)
+    obstacles = obstacles_at(t, ep, ws) if ep.safety_obstacles else ep.obstacles
     safety_filter_robust(ws.safe_x, ws.safe_v, ws.safe_a, ep.hull_radius, ep.safety_margin,
                          obstacles, ws.obstacle_velocity, ep.safety_obstacles, ep.safety_k0,
                          ep.safety_k1, ws.safe_G, ws.safe_b, ws.safe_out, ws.safe_status,

@@ -62,17 +62,24 @@ def _gaps(ds, radius, margin):
 
 
 @pytest.mark.parametrize("text", [HEAD_ON, SWAP], ids=["head-on", "swap"])
-def test_crafted_crossings_keep_every_barrier(text):
-    """Without the filter the hulls overlap; with it and a robust margin of 1 m/s^2 (a bound
-    on what the filter's prediction of the acceleration misses here: without it the pairs
-    come 7.7 cm (head-on) and 0.9 cm (swap) inside r_i + r_j + margin, still without an
-    overlap) every pair keeps h_ij >= 0 at every step, and no collision is recorded. Safety
+@pytest.mark.parametrize("gains,robust", [(None, 2.0), ((10.0, 25.0), 1.0)],
+                         ids=["default-gains", "k1-10-k0-25"])
+def test_crafted_crossings_keep_every_barrier(text, gains, robust):
+    """Without the filter the hulls overlap; with it and a robust margin that bounds what the
+    filter's prediction of the acceleration misses here, every pair keeps h_ij >= 0 at every
+    step, and no collision is recorded. Measured without a margin: at the default gains
+    (k1 = 40, k0 = 400) the pairs come 8 mm (head-on) and 3 mm (swap) inside
+    r_i + r_j + margin, at k1 = 10, k0 = 25 7.7 cm and 0.9 cm, still without an overlap; the
+    stiffer barrier brakes harder, so the SPEM's lagging estimate of the drag misses more
+    (1 m/s^2 still leaves the head-on 3 mm inside at the default gains, 2 m/s^2 none). Safety
     wins over the funnel: the swap's AUVs, held apart, leave it (a recorded left_funnel)."""
     s = flotilla.parse_scenario(text, name="crossing")
+    if gains is not None:
+        s = s.with_value("safety.k0", gains[1]).with_value("safety.k1", gains[0])
     plain = flotilla.simulate(s)
     assert plain.metrics["collision_count"] > 0
     safe = flotilla.simulate(s.with_value("safety.filter", "barrier")
-                             .with_value("safety.robust_margin", 1.0))
+                             .with_value("safety.robust_margin", robust))
     assert safe.metrics["collision_count"] == 0 and safe.metrics["collisions"] == []
     assert safe.status == "completed" or safe.failure.kind == "left_funnel"
     gaps = _gaps(safe.dataset, 1.6, 0.5)
@@ -103,7 +110,7 @@ def test_the_filter_is_off_by_default_and_idle_far_apart(short_paper):
     ("safety.filter", "cbf", "one of 'none', 'barrier'"),
     ("safety.margin", -0.1, "a finite number >= 0 and <= 1000"),
     ("safety.k0", 0.0, "a finite number > 0 and <= 10000"),
-    ("safety.k1", 1.0, ">= 2 sqrt(safety.k0) = 10 1/s (real roots of s^2 + k1 s + k0: the "
+    ("safety.k1", 1.0, ">= 2 sqrt(safety.k0) = 40 1/s (real roots of s^2 + k1 s + k0: the "
      "barrier's guarantee needs them)"),
     ("safety.robust_margin", -1.0, "a finite number >= 0 and <= 1000"),
     ("safety.prediction", "exact", "one of 'spem', 'network'"),

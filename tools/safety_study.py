@@ -4,6 +4,7 @@ defaults): collisions (hull overlaps at the default vehicle.radius), runs comple
 closest AUV pass, and what the filter costs in tracking error and control energy.
 
     python tools/safety_study.py [--seeds 256] [--duration 60] [--out docs]
+    python tools/safety_study.py --first-seed 256 --filter-only   (a check on unseen draws)
 
 Writes OUT/safety.json and OUT/figures/safety_closest_pass.png (the distribution of the
 closest pass with and without the filter) and prints a markdown table. Not part of CI.
@@ -20,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 
-def run(seeds: int, duration: float, robust: float | None = None) -> list[dict]:
+def run(seeds: int, duration: float, robust: float | None = None, first: int = 0,
+        filters=("none", "barrier")) -> list[dict]:
     import flotilla
     from flotilla.batch import simulate_batch
     from flotilla.params import METHODS
@@ -28,18 +30,18 @@ def run(seeds: int, duration: float, robust: float | None = None) -> list[dict]:
     base = flotilla.load_scenario("paper").with_value("simulation.duration", duration)
     rows = []
     for method in METHODS:
-        for filt in (("none", "barrier") if robust is None else ("barrier",)):
+        for filt in (filters if robust is None else ("barrier",)):
             t0 = time.perf_counter()
             sc = base.with_value("safety.filter", filt)
             if robust is not None:
                 sc = sc.with_value("safety.robust_margin", robust)
-            b = simulate_batch(sc, seeds=range(seeds), method=method, record=False)
+            b = simulate_batch(sc, seeds=range(first, first + seeds), method=method, record=False)
             ms = b.metrics
             done = [m for m in ms if m["status"] == "completed"]
             rows.append({
                 "method": method, "filter": filt + ("" if robust is None else
                                                     f", robust_margin {robust:g}"),
-                "runs": len(ms), "completed": len(done),
+                "seeds": [first, first + seeds], "runs": len(ms), "completed": len(done),
                 "runs_with_collisions": sum(m["collision_count"] > 0 for m in ms),
                 "collisions": sum(m["collision_count"] for m in ms),
                 "closest_pass": [m["min_inter_agent_distance"] for m in ms],
@@ -105,13 +107,21 @@ def main() -> int:
     ap.add_argument("--out", default="docs")
     ap.add_argument("--robust", type=float, default=None,
                     help="only the filter, with this robust_margin (m/s^2): safety_robust.json")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="draws first-seed .. first-seed + seeds - 1 (default 0); a first seed "
+                    "other than 0 writes safety_seeds<first>.json and no figure")
+    ap.add_argument("--filter-only", action="store_true",
+                    help="only the runs with the filter")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    rows = run(args.seeds, args.duration, args.robust)
+    filters = ("barrier",) if args.filter_only else ("none", "barrier")
+    rows = run(args.seeds, args.duration, args.robust, args.first_seed, filters)
     out = Path(args.out)
-    if args.robust is None:
+    if args.robust is None and args.first_seed == 0 and not args.filter_only:
         figure(rows, out / "figures")
     name = "safety.json" if args.robust is None else "safety_robust.json"
+    if args.first_seed:
+        name = name.replace(".json", f"_seeds{args.first_seed}.json")
     (out / name).write_text(json.dumps(rows, indent=1) + "\n")
     print(table(rows))
     print(f"{time.perf_counter() - t0:.0f} s")

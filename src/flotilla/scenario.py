@@ -298,8 +298,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "docs/safety.md); 'none' = the paper", choices=("none", "barrier")),
         "margin": _f(0.5, "m", "added to the two hull radii: the barrier keeps centres "
                      "r_i + r_j + margin apart", lo=0.0, hi=1e3),
-        "k0": _f(25.0, "1/s^2", "barrier gain k0 of h'' + k1 h' + k0 h >= 0", hi=1e4, **POS),
-        "k1": _f(10.0, "1/s", "barrier gain k1 (k1^2 >= 4 k0: real roots)", hi=1e4, **POS),
+        "k0": _f(400.0, "1/s^2", "barrier gain k0 of h'' + k1 h' + k0 h >= 0", hi=1e4, **POS),
+        "k1": _f(40.0, "1/s", "barrier gain k1 (k1^2 >= 4 k0: real roots)", hi=1e4, **POS),
         "include_obstacles": Key("bool", True, "", "also keep the AUVs (hull radius + "
                                  "margin) off the obstacle discs"),
         "robust_margin": _f(0.0, "m/s^2", "bound on the acceleration the filter cannot "

@@ -32,7 +32,8 @@ class ScenarioError(FlotillaError, ValueError):
     key : str
         Dotted key, e.g. ``simulation.dt`` or ``formation.offsets[3]``.
     value : object
-        The offending value (shown with ``repr``, shortened).
+        The offending value (shown with ``repr``, shortened to 80 characters, except a file
+        name, key ``<file>``, which is shown whole).
     allowed : str
         What would be accepted.
     """
@@ -42,7 +43,7 @@ class ScenarioError(FlotillaError, ValueError):
         self.key = key
         self.value = value
         self.allowed = allowed
-        shown = _shown(value)
+        shown = repr(value) if key == "<file>" else _shown(value)
         super().__init__(f"{self.file}: {key} = {shown}: {allowed}")
 
 

@@ -255,7 +255,7 @@ def check(t, x, dt, ep, w, mon, ws):
     i, a = funnel_violation(ws.e, m)
     if i >= 0:
         return LEFT_FUNNEL, i, a, False
-    obstacles = obstacles_at(t, ep, ws)  # moving obstacles where they are at t
+    obstacles = obstacles_at(t, ep, ws) if ep.use_moving else ep.obstacles  # where at t
     code, i, k, active = obstacle_check(s, obstacles, ep.r_safe)
     if code != OK:
         return code, i, k, False

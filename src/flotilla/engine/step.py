@@ -140,10 +140,12 @@ def new_work(ep, dt):
                 np.zeros((2, n)))
 
 
-@jit_stage
+@jit
 def obstacles_at(t, ep, ws):
     """The obstacles [O_x, O_y, R_k] (K, 3) at time t: the fixed ones of ep, or the moving
-    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity)."""
+    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity). A called
+    function (its callers skip the call when nothing moves: a call, like an inlined
+    function's branch, counts the references of every array of ep and ws)."""
     if ep.use_moving:
         obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
                        ep.obstacle_points, ep.obstacle_velocity, ws.obstacles,
@@ -152,7 +154,7 @@ def obstacles_at(t, ep, ws):
     return ep.obstacles
 
 
-@jit_stage
+@jit
 def slots_at(t, ep, ws):
     """The slots at time t into ws.slot_q, slot_p, slot_a: the TRP on its path
     (formation.paths) or on the line, the formation's shape through its changes
@@ -173,7 +175,7 @@ def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
     v = ws.vs[s]
     d = ws.dv[s]
-    obstacles = obstacles_at(t, ep, ws)
+    obstacles = obstacles_at(t, ep, ws) if ep.use_moving else ep.obstacles
     if ep.general_slots:
         slots_at(t, ep, ws)
     vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
@@ -219,7 +221,7 @@ def index_rates(t, e, f, f_hat, out):
         out[3, i] = t * efn
 
 
-@jit_stage
+@jit
 def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
     """The safety-barrier filter (control.safety) on the commanded motion, in place on
     ws.acc = M^-1 mu: each agent's earth-frame position, velocity and nominal acceleration
@@ -227,7 +229,7 @@ def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
     f_hat for the unknown f (J = rotation by +90 deg), filtered, and the surge and sway
     command of an agent the filter changed turned back: M^-1 mu = R(psi)^T a - f_hat - r J nu.
     The yaw command is left alone; an agent the filter leaves (status 0) keeps its command
-    bit for bit."""
+    bit for bit. Called, not inlined: the paper's stage stays small."""
     if ep.safety_spem:  # the SPEM's estimate of what f_hat misses (eq. 53)
         for a in range(2):
             for i in range(nu_in.shape[1]):
@@ -244,7 +246,8 @@ def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
         bv = ws.f_hat[1, i] + ws.safe_d[1, i] + ws.acc[1, i] + r * u
         ws.safe_a[0, i] = c * bu - sn * bv
         ws.safe_a[1, i] = sn * bu + c * bv
-    obstacles = obstacles_at(t, ep, ws) if ep.safety_obstacles else ep.obstacles
+    moving = ep.safety_obstacles and ep.use_moving
+    obstacles = obstacles_at(t, ep, ws) if moving else ep.obstacles
     safety_filter_robust(ws.safe_x, ws.safe_v, ws.safe_a, ep.hull_radius, ep.safety_margin,
                          obstacles, ws.obstacle_velocity, ep.safety_obstacles, ep.safety_k0,
                          ep.safety_k1, ws.safe_G, ws.safe_b, ws.safe_out, ws.safe_status,
@@ -283,7 +286,7 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
                 ep.kr, ws.e2, ws.acc)  # eq. 50
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, pose_in, nu_in, y[NU_HAT:NU_HAT + 3], cos_in, sin_in, ep, ws)
-    acc = thrusters(y, ep, ws, k)
+    acc = thrusters(y, ep, ws, k) if ep.use_limits or ep.use_windup else ws.acc
     kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
     if ep.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
         body_current(ws.current, ws.cos, ws.sin, ws.nu_cur)
@@ -299,11 +302,12 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
     index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
 
 
-@jit_stage
+@jit
 def thrusters(y, ep, ws, k):
     """M^-1 tau, the acceleration the thrusters apply for the command ws.acc = M^-1 mu
     (vehicles.actuators): sat(tau_a) with a lag (tau_a_dot into k), sat(mu) with limits, mu
-    itself without; with anti-windup the auxiliary system's zeta_dot into k."""
+    itself without; with anti-windup the auxiliary system's zeta_dot into k. Called, not
+    inlined, and only with limits, a lag or anti-windup (without them it is ws.acc)."""
     acc = ws.acc
     if ep.use_lag:
         lag_rate(ws.acc, ep.mass, y[THRUST:THRUST + 3], ep.thrust_tau, ep.max_rate,
@@ -359,7 +363,8 @@ def evaluate(t, x, ep, ws):
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    held_inputs(t, s, ep, ws)
+    if ep.use_sensors or ep.use_variation:  # a call counts every array's references
+        held_inputs(t, s, ep, ws)
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
 
@@ -377,11 +382,9 @@ def held_inputs(t, s, ep, ws):
 
 
 @jit
-def step_discrete(t, t_new, s_old, s_new, ep):
-    """The discrete states from t to t_new into s_new: the sensors' bias and the current's
-    variation, stepped exactly when a new sample begins (else carried)."""
-    s_new.sensor_bias[:] = s_old.sensor_bias
-    s_new.current_offset[:] = s_old.current_offset
+def step_discrete(t, t_new, s_new, ep):
+    """The discrete states from t to t_new in s_new (which holds them at t): the sensors'
+    bias and the current's variation, stepped exactly when a new sample begins."""
     if ep.use_bias:
         step_bias(t, t_new, ep.sensor_rate, ep.sensor_seed, ep.bias_std, ep.bias_decay,
                   s_new.sensor_bias)
@@ -413,12 +416,16 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
-    step_discrete(t, t_new, s_old, s_new, ep)
+    s_new.sensor_bias[:] = s_old.sensor_bias  # the discrete states, carried
+    s_new.current_offset[:] = s_old.current_offset
+    if ep.use_bias or ep.use_variation:  # a call counts every array's references
+        step_discrete(t, t_new, s_new, ep)
     # The first stage of the next step (needs every new VSP and vehicle value).
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     vsp_stage(first, t_new, ep, ws)
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    held_inputs(t_new, s_new, ep, ws)
+    if ep.use_sensors or ep.use_variation:
+        held_inputs(t_new, s_new, ep, ws)
     vehicle_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
 
 

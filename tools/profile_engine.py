@@ -52,7 +52,8 @@ def _vehicle(n, x, ep, ws):
 @jit
 def _features(n, ep, ws):
     for _ in range(n):
-        stage_features(1, ws.y[3:6], ep, ws)
+        stage_features(1, ws.y[3:6], ep.separable, ep.rbf_width, ep.centres, ep.axis_u,
+                       ep.axis_v, ep.axis_r, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots)
 
 
 @jit

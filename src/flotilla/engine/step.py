@@ -189,20 +189,21 @@ def vsp_stage(s, t, ep, ws):
 
 
 @jit_stage
-def stage_features(s, nu, ep, ws):
+def stage_features(s, nu, separable, width, centres, axis_u, axis_v, axis_r, gu, gv, gr, gvr,
+                   phi, dots):
     """RBF features phi[s] (N, P) of eq. 7 at the stage velocities nu (3, N), and the dot
-    products with the earlier stages (learning.composite.feature_dots)."""
-    if ep.separable:
-        inv_two_j = 1.0 / (2.0 * ep.rbf_width)
-        axis_gaussians(nu[0], ep.axis_u, inv_two_j, ws.gu[s])
-        axis_gaussians(nu[1], ep.axis_v, inv_two_j, ws.gv[s])
-        axis_gaussians(nu[2], ep.axis_r, inv_two_j, ws.gr[s])
-        tensor_features(ws.gu[s], ws.gv[s], ws.gr[s], 1.0 / np.sqrt(2.0 * np.pi * ep.rbf_width),
-                        ws.gvr, ws.phi[s])
+    products with the earlier stages (learning.composite.feature_dots). Takes the arrays it
+    needs, not ep and ws: an inlined function's branch on a tuple argument can make the step
+    count the references of all the tuple's arrays (engine.step.obstacles_at)."""
+    if separable:
+        inv_two_j = 1.0 / (2.0 * width)
+        axis_gaussians(nu[0], axis_u, inv_two_j, gu[s])
+        axis_gaussians(nu[1], axis_v, inv_two_j, gv[s])
+        axis_gaussians(nu[2], axis_r, inv_two_j, gr[s])
+        tensor_features(gu[s], gv[s], gr[s], 1.0 / np.sqrt(2.0 * np.pi * width), gvr, phi[s])
     else:
-        features(nu, ep.centres, ep.rbf_width, ws.phi[s])
-    feature_dots(s, ws.gu, ws.gv, ws.gr, 1.0 / (2.0 * np.pi * ep.rbf_width), ep.separable,
-                 ws.phi, ws.dots)
+        features(nu, centres, width, phi[s])
+    feature_dots(s, gu, gv, gr, 1.0 / (2.0 * np.pi * width), separable, phi, dots)
 
 
 @jit_stage
@@ -276,7 +277,8 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
     nu_f = k[NU_E:NU_E + 3]  # nu_e_dot = nu_f
     levant(y[NU_E:NU_E + 3], y[NU_G:NU_G + 3], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f,
            k[NU_G:NU_G + 3])  # eq. 51
-    stage_features(s, nu_in, ep, ws)  # eq. 7
+    stage_features(s, nu_in, ep.separable, ep.rbf_width, ep.centres, ep.axis_u, ep.axis_v,
+                   ep.axis_r, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots)  # eq. 7
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
     nu_c = ws.nu_c
     if ep.use_windup:  # the law's e2 becomes z2 = e2 - zeta (control.anti_windup)

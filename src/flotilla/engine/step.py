@@ -170,20 +170,37 @@ def slots_at(t, ep, ws):
                 ep.change_blend, ep.change_offsets, ws.slot_q, ws.slot_p, ws.slot_a)
 
 
-@jit_stage
-def vsp_stage(s, t, ep, ws):
-    """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47)."""
-    v = ws.vs[s]
-    d = ws.dv[s]
-    obstacles = obstacles_at(t, ep, ws) if ep.use_moving else ep.obstacles
+@jit
+def stage_inputs(t, ep, ws):
+    """What moves with time for the VSPs' stage at t: the moving obstacles into ws.obstacles
+    (and their velocities) and the slots into ws.slot_q, slot_p, slot_a. Called, and only
+    when something moves or the slots are general (a call counts every array's references)."""
+    if ep.use_moving:
+        obstacles_at(t, ep, ws)
     if ep.general_slots:
         slots_at(t, ep, ws)
+
+
+@jit_stage
+def vsp_stage(s, t, ep, ws):
+    """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47), with
+    the obstacles of ws.obstacles (ep's copy, or the moving ones at t) and the slots at t
+    (:func:`stage_inputs`, which the caller runs first when they move). No branch: an inlined
+    function's branch on a tuple argument counts the references of all the tuple's arrays."""
+    v = ws.vs[s]
+    d = ws.dv[s]
     vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
-              ep.ref_velocity, obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy,
+              ep.ref_velocity, ws.obstacles, ep.c1, ep.c2, ep.k_rep, ep.r_safe, ep.remedy,
               ep.saddle_gain, ep.cos_saddle, ep.use_cells, ws.rep, ws.cells, d[VSP_P:VSP_P + 2],
               d[VSP_PSI], ws.obstacle_velocity, ep.braking, ep.inv_2a, ep.general_slots,
               ws.slot_q, ws.slot_p, ws.slot_a, ep.feedforward)
-    for a in range(2):  # q_dot = p
+    position_rate(v, d)
+
+
+@jit_stage
+def position_rate(v, d):
+    """q_dot = p (eq. 42) into the VSP derivative d from the VSP stage values v."""
+    for a in range(2):
         for i in range(v.shape[1]):
             d[VSP_Q + a, i] = v[VSP_P + a, i]
 
@@ -263,14 +280,29 @@ def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
                             - nu_in[2, i] * nu_in[0, i])
 
 
-@jit_stage
-def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_in, pose_in):
-    """kk[s] from the stage values y, given what the controller sees: the velocity nu_in, the
-    heading's cos_in and sin_in and the tracking error e_in (the true ones, or the measured
-    ones with [sensors]). The plant (eq. 41) moves with the true state of y and the applied
-    force; ws.e (the true error) feeds the performance indexes."""
+@jit
+def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
+    """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
+    (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
+    Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws. The controller
+    sees the true pose and velocity, or with [sensors] the measured ones (ws.noise, held over
+    the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
+    applied force; ws.e (the true error) feeds the performance indexes. Called, not inlined:
+    it branches on ep's flags, and a branch of an inlined function on a tuple argument (or a
+    called function taking the tuple) counts the references of all the tuple's arrays."""
+    pose = y[POSE:POSE + 3]
     nu = y[NU:NU + 3]
     k = ws.kk[s]
+    cos_sin(pose[2], ws.cos, ws.sin)
+    tracking_error(pose, ws.vs[s, VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
+    if ep.use_sensors:
+        measured_inputs(m, y, ws.vs[s, VSP_Q:VSP_Q + 3], ws.noise, ws.pose_m, ws.nu_m, ws.cos_m,
+                        ws.sin_m, ws.e_raw, ws.e_m)
+    pose_in = ws.pose_m if ep.use_sensors else pose
+    nu_in = ws.nu_m if ep.use_sensors else nu
+    cos_in = ws.cos_m if ep.use_sensors else ws.cos
+    sin_in = ws.sin_m if ep.use_sensors else ws.sin
+    e_in = ws.e_m if ep.use_sensors else ws.e
     transformed_error(e_in, m, ws.z, ws.h_inv)  # eqs. 22, 48
     virtual_control(cos_in, sin_in, ws.dv[s, VSP_Q:VSP_Q + 3], e_in, ws.z, ws.h_inv, m, m_dot,
                     ep.k1, ep.kc1, ep.kr, ws.nu_c)  # eq. 49, eta_d_dot = [p, psi_d_dot]
@@ -280,12 +312,10 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
     stage_features(s, nu_in, ep.separable, ep.rbf_width, ep.centres, ep.axis_u, ep.axis_v,
                    ep.axis_r, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots)  # eq. 7
     network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
-    nu_c = ws.nu_c
     if ep.use_windup:  # the law's e2 becomes z2 = e2 - zeta (control.anti_windup)
         compensated_virtual_control(ws.nu_c, y[WINDUP:WINDUP + 3], ws.nu_cz)
-        nu_c = ws.nu_cz
-    control_law(nu_in, nu_c, ws.f_hat, nu_f, cos_in, sin_in, ws.z, ws.h_inv, ep.k2, ep.kc2,
-                ep.kr, ws.e2, ws.acc)  # eq. 50
+    control_law(nu_in, ws.nu_cz if ep.use_windup else ws.nu_c, ws.f_hat, nu_f, cos_in, sin_in,
+                ws.z, ws.h_inv, ep.k2, ep.kc2, ep.kr, ws.e2, ws.acc)  # eq. 50
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, pose_in, nu_in, y[NU_HAT:NU_HAT + 3], cos_in, sin_in, ep, ws)
     acc = thrusters(y, ep, ws, k) if ep.use_limits or ep.use_windup else ws.acc
@@ -302,6 +332,17 @@ def stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, nu_in, cos_in, sin_in, e_
     spem(ws.f_hat, acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
     learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
     index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
+
+
+@jit_stage
+def measured_inputs(m, y, eta_d, noise, pose_m, nu_m, cos_m, sin_m, e_raw, e_m):
+    """What the controller sees with [sensors] (vehicles.sensors): the measured pose and
+    velocity of the stage values y with the held noise, the measured heading's cos and sin,
+    and the measured error eta_m - eta_d kept inside the funnel m."""
+    measure(y[POSE:POSE + 3], y[NU:NU + 3], noise, pose_m, nu_m)
+    cos_sin(pose_m[2], cos_m, sin_m)
+    tracking_error(pose_m, eta_d, e_raw)
+    keep_inside(e_raw, m, e_m)
 
 
 @jit
@@ -325,34 +366,6 @@ def thrusters(y, ep, ws, k):
     return acc
 
 
-#: The same body compiled as a called function, not inlined, for the measured inputs of
-#: [sensors]: a second inlined copy in vehicle_stage would slow every run.
-measured_stage_body = jit(stage_body.py_func)
-
-
-@jit_stage
-def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
-    """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
-    (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
-    Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws. With [sensors]
-    the controller and the SPEM see the measured pose and velocity (ws.noise, held over the
-    step; vehicles.sensors), the plant the true ones, and ws.e stays the true error."""
-    pose = y[POSE:POSE + 3]
-    v = ws.vs[s]
-    cos_sin(pose[2], ws.cos, ws.sin)
-    tracking_error(pose, v[VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
-    if ep.use_sensors:
-        measure(pose, y[NU:NU + 3], ws.noise, ws.pose_m, ws.nu_m)
-        cos_sin(ws.pose_m[2], ws.cos_m, ws.sin_m)
-        tracking_error(ws.pose_m, v[VSP_Q:VSP_Q + 3], ws.e_raw)
-        keep_inside(ws.e_raw, m, ws.e_m)
-        measured_stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, ws.nu_m, ws.cos_m,
-                            ws.sin_m, ws.e_m, ws.pose_m)
-    else:
-        stage_body(s, t, m, m_dot, y, weights, wc, ep, ws, y[NU:NU + 3], ws.cos, ws.sin, ws.e,
-                   pose)
-
-
 @jit
 def evaluate(t, x, ep, ws):
     """The first stage of a step from (t, x): VSP derivative dv[0], vehicle derivative kk[0]
@@ -362,6 +375,8 @@ def evaluate(t, x, ep, ws):
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     v = ws.vs[first]
     load_vsps(s, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI])
+    if ep.use_moving or ep.general_slots:  # a call counts every array's references
+        stage_inputs(t, ep, ws)
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
@@ -406,7 +421,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     s_new = unpack(x_new, n, n_p)
     for s in range(1, 4):
         rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
-        vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
+        ts = t + RK4_NODES[s] * h
+        if ep.use_moving or ep.general_slots:
+            stage_inputs(ts, ep, ws)
+        vsp_stage(s, ts, ep, ws)
     rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
     v = ws.vs[0]
     store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
@@ -424,6 +442,8 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
         step_discrete(t, t_new, s_new, ep)
     # The first stage of the next step (needs every new VSP and vehicle value).
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    if ep.use_moving or ep.general_slots:
+        stage_inputs(t_new, ep, ws)
     vsp_stage(first, t_new, ep, ws)
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:

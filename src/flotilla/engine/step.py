@@ -239,15 +239,156 @@ def index_rates(t, e, f, f_hat, out):
         out[3, i] = t * efn
 
 
+class StageParams(NamedTuple):
+    """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage reads
+    (same names): a narrow tuple, because a called function taking a tuple counts the
+    references of all its arrays (ten here, against about 37 in EngineParams)."""
+
+    mass: np.ndarray
+    inv_mass: np.ndarray
+    damp_lin: np.ndarray
+    damp_quad: np.ndarray
+    centres: np.ndarray
+    axis_u: np.ndarray
+    axis_v: np.ndarray
+    axis_r: np.ndarray
+    max_force: np.ndarray
+    max_rate: np.ndarray
+    k1: float
+    kc1: float
+    kr: float
+    k2: float
+    kc2: float
+    lev_ka: float
+    lev_kb: float
+    k3: float
+    kc3_lx: float
+    c_lx: float
+    lam: float
+    rbf_width: float
+    separable: bool
+    use_sensors: bool
+    use_windup: bool
+    use_limits: bool
+    use_lag: bool
+    use_current: bool
+    thrust_tau: float
+    windup_gain: float
+    windup_threshold: float
+    windup_chen: bool
+
+
+class ControlWork(NamedTuple):
+    """The buffers of :class:`Work` the vehicle stage's command uses (:func:`control_stage`;
+    same names, the same arrays): a narrow tuple (see :class:`StageParams`)."""
+
+    vs: np.ndarray
+    dv: np.ndarray
+    kk: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+    e: np.ndarray
+    z: np.ndarray
+    h_inv: np.ndarray
+    nu_c: np.ndarray
+    e2: np.ndarray
+    acc: np.ndarray
+    f_hat: np.ndarray
+    gu: np.ndarray
+    gv: np.ndarray
+    gr: np.ndarray
+    gvr: np.ndarray
+    phi: np.ndarray
+    dots: np.ndarray
+    g: np.ndarray
+    noise: np.ndarray
+    pose_m: np.ndarray
+    nu_m: np.ndarray
+    cos_m: np.ndarray
+    sin_m: np.ndarray
+    e_raw: np.ndarray
+    e_m: np.ndarray
+    nu_cz: np.ndarray
+
+
+class PlantWork(NamedTuple):
+    """The buffers of :class:`Work` the vehicle stage's plant uses (:func:`plant_stage`)."""
+
+    kk: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+    e: np.ndarray
+    e2: np.ndarray
+    acc: np.ndarray
+    acc_app: np.ndarray
+    f: np.ndarray
+    f_hat: np.ndarray
+    chi: np.ndarray
+    g: np.ndarray
+    nu_cur: np.ndarray
+    nu_r: np.ndarray
+    current: np.ndarray
+    nu_m: np.ndarray
+
+
+@jit_stage
+def stage_params(ep):
+    """The :class:`StageParams` of ep (no copy)."""
+    return StageParams(ep.mass, ep.inv_mass, ep.damp_lin, ep.damp_quad, ep.centres, ep.axis_u,
+                       ep.axis_v, ep.axis_r, ep.max_force, ep.max_rate, ep.k1, ep.kc1, ep.kr,
+                       ep.k2, ep.kc2, ep.lev_ka, ep.lev_kb, ep.k3, ep.kc3_lx, ep.c_lx, ep.lam,
+                       ep.rbf_width, ep.separable, ep.use_sensors, ep.use_windup,
+                       ep.use_limits, ep.use_lag, ep.use_current, ep.thrust_tau,
+                       ep.windup_gain, ep.windup_threshold, ep.windup_chen)
+
+
+@jit_stage
+def control_work(ws):
+    """The :class:`ControlWork` of ws (the same arrays)."""
+    return ControlWork(ws.vs, ws.dv, ws.kk, ws.cos, ws.sin, ws.e, ws.z, ws.h_inv, ws.nu_c,
+                       ws.e2, ws.acc, ws.f_hat, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots,
+                       ws.g, ws.noise, ws.pose_m, ws.nu_m, ws.cos_m, ws.sin_m, ws.e_raw,
+                       ws.e_m, ws.nu_cz)
+
+
+@jit_stage
+def plant_work(ws):
+    """The :class:`PlantWork` of ws (the same arrays)."""
+    return PlantWork(ws.kk, ws.cos, ws.sin, ws.e, ws.e2, ws.acc, ws.acc_app, ws.f, ws.f_hat,
+                     ws.chi, ws.g, ws.nu_cur, ws.nu_r, ws.current, ws.nu_m)
+
+
+@jit_stage
+def velocity_view(use_sensors, y, nu_m):
+    """The velocity the controller sees at the stage values y: the true one or, with
+    [sensors], the measured nu_m."""
+    return nu_m if use_sensors else y[NU:NU + 3]
+
+
+@jit_stage
+def controller_view(use_sensors, y, pose_m, nu_m, cos_m, sin_m, e_m, cos, sin, e):
+    """What the controller sees of the stage values y: the true pose, velocity, heading's cos
+    and sin and error, or with [sensors] the measured ones (vehicles.sensors)."""
+    pose_in = pose_m if use_sensors else y[POSE:POSE + 3]
+    cos_in = cos_m if use_sensors else cos
+    sin_in = sin_m if use_sensors else sin
+    e_in = e_m if use_sensors else e
+    return pose_in, velocity_view(use_sensors, y, nu_m), cos_in, sin_in, e_in
+
+
 @jit
-def safety_stage(t, pose_in, nu_in, nu_hat, cos_in, sin_in, ep, ws):
+def safety_stage(t, y, ep, ws):
     """The safety-barrier filter (control.safety) on the commanded motion, in place on
     ws.acc = M^-1 mu: each agent's earth-frame position, velocity and nominal acceleration
-    as the controller sees them, a = R(psi) (f_hat + M^-1 mu + r J [u, v]) with the network's
-    f_hat for the unknown f (J = rotation by +90 deg), filtered, and the surge and sway
-    command of an agent the filter changed turned back: M^-1 mu = R(psi)^T a - f_hat - r J nu.
-    The yaw command is left alone; an agent the filter leaves (status 0) keeps its command
-    bit for bit. Called, not inlined: the paper's stage stays small."""
+    as the controller sees them at the stage values y, a = R(psi) (f_hat + M^-1 mu + r J [u, v])
+    with the network's f_hat for the unknown f (J = rotation by +90 deg), filtered, and the
+    surge and sway command of an agent the filter changed turned back:
+    M^-1 mu = R(psi)^T a - f_hat - r J nu. The yaw command is left alone; an agent the filter
+    leaves (status 0) keeps its command bit for bit. Called, and only with the filter."""
+    pose_in, nu_in, cos_in, sin_in, _ = controller_view(ep.use_sensors, y, ws.pose_m, ws.nu_m,
+                                                        ws.cos_m, ws.sin_m, ws.e_m, ws.cos,
+                                                        ws.sin, ws.e)
+    nu_hat = y[NU_HAT:NU_HAT + 3]
     if ep.safety_spem:  # the SPEM's estimate of what f_hat misses (eq. 53)
         for a in range(2):
             for i in range(nu_in.shape[1]):
@@ -287,51 +428,68 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws. The controller
     sees the true pose and velocity, or with [sensors] the measured ones (ws.noise, held over
     the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
-    applied force; ws.e (the true error) feeds the performance indexes. Called, not inlined:
-    it branches on ep's flags, and a branch of an inlined function on a tuple argument (or a
-    called function taking the tuple) counts the references of all the tuple's arrays."""
-    pose = y[POSE:POSE + 3]
-    nu = y[NU:NU + 3]
-    k = ws.kk[s]
-    cos_sin(pose[2], ws.cos, ws.sin)
-    tracking_error(pose, ws.vs[s, VSP_Q:VSP_Q + 3], ws.e)  # eq. 18, eta_d = [q, psi_d]
-    if ep.use_sensors:
-        measured_inputs(m, y, ws.vs[s, VSP_Q:VSP_Q + 3], ws.noise, ws.pose_m, ws.nu_m, ws.cos_m,
-                        ws.sin_m, ws.e_raw, ws.e_m)
-    pose_in = ws.pose_m if ep.use_sensors else pose
-    nu_in = ws.nu_m if ep.use_sensors else nu
-    cos_in = ws.cos_m if ep.use_sensors else ws.cos
-    sin_in = ws.sin_m if ep.use_sensors else ws.sin
-    e_in = ws.e_m if ep.use_sensors else ws.e
-    transformed_error(e_in, m, ws.z, ws.h_inv)  # eqs. 22, 48
-    virtual_control(cos_in, sin_in, ws.dv[s, VSP_Q:VSP_Q + 3], e_in, ws.z, ws.h_inv, m, m_dot,
-                    ep.k1, ep.kc1, ep.kr, ws.nu_c)  # eq. 49, eta_d_dot = [p, psi_d_dot]
-    nu_f = k[NU_E:NU_E + 3]  # nu_e_dot = nu_f
-    levant(y[NU_E:NU_E + 3], y[NU_G:NU_G + 3], ws.nu_c, ep.lev_ka, ep.lev_kb, nu_f,
-           k[NU_G:NU_G + 3])  # eq. 51
-    stage_features(s, nu_in, ep.separable, ep.rbf_width, ep.centres, ep.axis_u, ep.axis_v,
-                   ep.axis_r, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots)  # eq. 7
-    network_output(s, weights, ws.phi, wc, ep.lam, ws.dots, ws.g, ws.f_hat)  # eq. 54
-    if ep.use_windup:  # the law's e2 becomes z2 = e2 - zeta (control.anti_windup)
-        compensated_virtual_control(ws.nu_c, y[WINDUP:WINDUP + 3], ws.nu_cz)
-    control_law(nu_in, ws.nu_cz if ep.use_windup else ws.nu_c, ws.f_hat, nu_f, cos_in, sin_in,
-                ws.z, ws.h_inv, ep.k2, ep.kc2, ep.kr, ws.e2, ws.acc)  # eq. 50
+    applied force; ws.e (the true error) feeds the performance indexes. The step calls
+    :func:`control_stage`, :func:`safety_stage` and :func:`plant_stage` itself, with
+    the narrow tuples: a called function taking ep and ws counts all their arrays' references."""
+    sp = stage_params(ep)
+    control_stage(s, t, m, m_dot, y, weights, wc, sp, control_work(ws))
     if ep.use_safety:  # the least change of the command that keeps the barriers
-        safety_stage(t, pose_in, nu_in, y[NU_HAT:NU_HAT + 3], cos_in, sin_in, ep, ws)
-    acc = thrusters(y, ep, ws, k) if ep.use_limits or ep.use_windup else ws.acc
-    kinematics(nu, ws.cos, ws.sin, k[POSE:POSE + 3])  # eq. 41
-    if ep.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
-        body_current(ws.current, ws.cos, ws.sin, ws.nu_cur)
-        relative_velocity(nu, ws.nu_cur, ws.nu_r)
-        uncertainty(ws.nu_r, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
-        add_frame_rotation(nu, ws.nu_cur, ws.f)
+        safety_stage(t, y, ep, ws)
+    plant_stage(s, t, y, sp, plant_work(ws))
+
+
+@jit
+def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
+    """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`StageParams`, sw:
+    :class:`ControlWork`; called, it counts their arrays only): tracking error (eq. 18), the
+    sensors' view, funnel transform (eqs. 22, 48), virtual control (eq. 49), Levant
+    differentiator (eq. 51), features (eq. 7), network output (eq. 54), control law (eq. 50)."""
+    pose = y[POSE:POSE + 3]
+    k = sw.kk[s]
+    cos_sin(pose[2], sw.cos, sw.sin)
+    tracking_error(pose, sw.vs[s, VSP_Q:VSP_Q + 3], sw.e)  # eq. 18, eta_d = [q, psi_d]
+    if sp.use_sensors:
+        measured_inputs(m, y, sw.vs[s, VSP_Q:VSP_Q + 3], sw.noise, sw.pose_m, sw.nu_m, sw.cos_m,
+                        sw.sin_m, sw.e_raw, sw.e_m)
+    pose_in, nu_in, cos_in, sin_in, e_in = controller_view(
+        sp.use_sensors, y, sw.pose_m, sw.nu_m, sw.cos_m, sw.sin_m, sw.e_m, sw.cos, sw.sin, sw.e)
+    transformed_error(e_in, m, sw.z, sw.h_inv)  # eqs. 22, 48
+    virtual_control(cos_in, sin_in, sw.dv[s, VSP_Q:VSP_Q + 3], e_in, sw.z, sw.h_inv, m, m_dot,
+                    sp.k1, sp.kc1, sp.kr, sw.nu_c)  # eq. 49, eta_d_dot = [p, psi_d_dot]
+    nu_f = k[NU_E:NU_E + 3]  # nu_e_dot = nu_f
+    levant(y[NU_E:NU_E + 3], y[NU_G:NU_G + 3], sw.nu_c, sp.lev_ka, sp.lev_kb, nu_f,
+           k[NU_G:NU_G + 3])  # eq. 51
+    stage_features(s, nu_in, sp.separable, sp.rbf_width, sp.centres, sp.axis_u, sp.axis_v,
+                   sp.axis_r, sw.gu, sw.gv, sw.gr, sw.gvr, sw.phi, sw.dots)  # eq. 7
+    network_output(s, weights, sw.phi, wc, sp.lam, sw.dots, sw.g, sw.f_hat)  # eq. 54
+    if sp.use_windup:  # the law's e2 becomes z2 = e2 - zeta (control.anti_windup)
+        compensated_virtual_control(sw.nu_c, y[WINDUP:WINDUP + 3], sw.nu_cz)
+    control_law(nu_in, sw.nu_cz if sp.use_windup else sw.nu_c, sw.f_hat, nu_f, cos_in, sin_in,
+                sw.z, sw.h_inv, sp.k2, sp.kc2, sp.kr, sw.e2, sw.acc)  # eq. 50
+
+
+@jit
+def plant_stage(s, t, y, sp, sw):
+    """The plant of the vehicle stage for the command in sw.acc (sw: :class:`PlantWork`): the applied force
+    (:func:`thrusters`), the plant (eq. 41, in the current), the SPEM (eqs. 52-53), the
+    learning signal (eq. 54) and the performance indexes' integrands, into kk[s]."""
+    nu = y[NU:NU + 3]
+    k = sw.kk[s]
+    nu_in = velocity_view(sp.use_sensors, y, sw.nu_m)
+    acc = thrusters(y, sp, sw, k) if sp.use_limits or sp.use_windup else sw.acc
+    kinematics(nu, sw.cos, sw.sin, k[POSE:POSE + 3])  # eq. 41
+    if sp.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
+        body_current(sw.current, sw.cos, sw.sin, sw.nu_cur)
+        relative_velocity(nu, sw.nu_cur, sw.nu_r)
+        uncertainty(sw.nu_r, sp.mass, sp.damp_lin, sp.damp_quad, sp.inv_mass, sw.f)
+        add_frame_rotation(nu, sw.nu_cur, sw.f)
     else:
-        uncertainty(nu, ep.mass, ep.damp_lin, ep.damp_quad, ep.inv_mass, ws.f)
-    dynamics(ws.f, acc, k[NU:NU + 3])  # eq. 41
-    prediction_error(nu_in, y[NU_HAT:NU_HAT + 3], ws.chi)  # eq. 52
-    spem(ws.f_hat, acc, ws.chi, ep.k3, ep.kc3_lx, ep.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
-    learning_signal(ws.e2, ws.chi, ep.c_lx, ws.g[s])  # eq. 54
-    index_rates(t, ws.e, ws.f, ws.f_hat, k[INTEG:INTEG + 4])
+        uncertainty(nu, sp.mass, sp.damp_lin, sp.damp_quad, sp.inv_mass, sw.f)
+    dynamics(sw.f, acc, k[NU:NU + 3])  # eq. 41
+    prediction_error(nu_in, y[NU_HAT:NU_HAT + 3], sw.chi)  # eq. 52
+    spem(sw.f_hat, acc, sw.chi, sp.k3, sp.kc3_lx, sp.kr, k[NU_HAT:NU_HAT + 3])  # eq. 53
+    learning_signal(sw.e2, sw.chi, sp.c_lx, sw.g[s])  # eq. 54
+    index_rates(t, sw.e, sw.f, sw.f_hat, k[INTEG:INTEG + 4])
 
 
 @jit_stage
@@ -346,23 +504,24 @@ def measured_inputs(m, y, eta_d, noise, pose_m, nu_m, cos_m, sin_m, e_raw, e_m):
 
 
 @jit
-def thrusters(y, ep, ws, k):
-    """M^-1 tau, the acceleration the thrusters apply for the command ws.acc = M^-1 mu
+def thrusters(y, sp, sw, k):
+    """M^-1 tau, the acceleration the thrusters apply for the command sw.acc = M^-1 mu
     (vehicles.actuators): sat(tau_a) with a lag (tau_a_dot into k), sat(mu) with limits, mu
     itself without; with anti-windup the auxiliary system's zeta_dot into k. Called, not
-    inlined, and only with limits, a lag or anti-windup (without them it is ws.acc)."""
-    acc = ws.acc
-    if ep.use_lag:
-        lag_rate(ws.acc, ep.mass, y[THRUST:THRUST + 3], ep.thrust_tau, ep.max_rate,
+    inlined, and only with limits, a lag or anti-windup (without them it is sw.acc);
+    sp, sw: :class:`StageParams`, :class:`PlantWork`."""
+    acc = sw.acc
+    if sp.use_lag:
+        lag_rate(sw.acc, sp.mass, y[THRUST:THRUST + 3], sp.thrust_tau, sp.max_rate,
                  k[THRUST:THRUST + 3])
-        saturate_thrust(y[THRUST:THRUST + 3], ep.inv_mass, ep.max_force, ws.acc_app)
-        acc = ws.acc_app
-    elif ep.use_limits:
-        saturate(ws.acc, ep.mass, ep.inv_mass, ep.max_force, ws.acc_app)
-        acc = ws.acc_app
-    if ep.use_windup:
-        auxiliary_rate(ws.e2, ws.acc, acc, y[WINDUP:WINDUP + 3], ep.windup_gain,
-                       ep.windup_threshold, ep.windup_chen, k[WINDUP:WINDUP + 3])
+        saturate_thrust(y[THRUST:THRUST + 3], sp.inv_mass, sp.max_force, sw.acc_app)
+        acc = sw.acc_app
+    elif sp.use_limits:
+        saturate(sw.acc, sp.mass, sp.inv_mass, sp.max_force, sw.acc_app)
+        acc = sw.acc_app
+    if sp.use_windup:
+        auxiliary_rate(sw.e2, sw.acc, acc, y[WINDUP:WINDUP + 3], sp.windup_gain,
+                       sp.windup_threshold, sp.windup_chen, k[WINDUP:WINDUP + 3])
     return acc
 
 
@@ -419,6 +578,9 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
+    sp = stage_params(ep)  # the vehicle stage's narrow tuples
+    cw = control_work(ws)
+    pw = plant_work(ws)
     for s in range(1, 4):
         rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
         ts = t + RK4_NODES[s] * h
@@ -432,7 +594,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
         rk4_stage(ws.y, ws.kk[s - 1], RK4_NODES[s] * h, ws.ys)
         ts = t + RK4_NODES[s] * h
         m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-        vehicle_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, ep, ws)
+        control_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, sp, cw)
+        if ep.use_safety:
+            safety_stage(ts, ws.ys, ep, ws)
+        plant_stage(s, ts, ws.ys, sp, pw)
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
@@ -448,7 +613,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:
         held_inputs(t_new, s_new, ep, ws)
-    vehicle_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, ep, ws)
+    control_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, sp, cw)
+    if ep.use_safety:
+        safety_stage(t_new, ws.y, ep, ws)
+    plant_stage(first, t_new, ws.y, sp, pw)
 
 
 
@@ -503,4 +671,5 @@ def rhs(t, x, ep):
 
 
 __all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "obstacles_at", "vehicle_stage",
+           "StageParams", "ControlWork", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

@@ -239,21 +239,15 @@ def index_rates(t, e, f, f_hat, out):
         out[3, i] = t * efn
 
 
-class StageParams(NamedTuple):
-    """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage reads
-    (same names): a narrow tuple, because a called function taking a tuple counts the
-    references of all its arrays (ten here, against about 37 in EngineParams)."""
+class ControlParams(NamedTuple):
+    """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage's command
+    reads (:func:`control_stage`; same names): a narrow tuple, because a called function
+    taking a tuple counts the references of all its arrays (four here, about 37 in ep)."""
 
-    mass: np.ndarray
-    inv_mass: np.ndarray
-    damp_lin: np.ndarray
-    damp_quad: np.ndarray
     centres: np.ndarray
     axis_u: np.ndarray
     axis_v: np.ndarray
     axis_r: np.ndarray
-    max_force: np.ndarray
-    max_rate: np.ndarray
     k1: float
     kc1: float
     kr: float
@@ -261,12 +255,26 @@ class StageParams(NamedTuple):
     kc2: float
     lev_ka: float
     lev_kb: float
-    k3: float
-    kc3_lx: float
-    c_lx: float
     lam: float
     rbf_width: float
     separable: bool
+    use_sensors: bool
+    use_windup: bool
+
+
+class PlantParams(NamedTuple):
+    """The fields of EngineParams the vehicle stage's plant reads (:func:`plant_stage`)."""
+
+    mass: np.ndarray
+    inv_mass: np.ndarray
+    damp_lin: np.ndarray
+    damp_quad: np.ndarray
+    max_force: np.ndarray
+    max_rate: np.ndarray
+    kr: float
+    k3: float
+    kc3_lx: float
+    c_lx: float
     use_sensors: bool
     use_windup: bool
     use_limits: bool
@@ -280,7 +288,7 @@ class StageParams(NamedTuple):
 
 class ControlWork(NamedTuple):
     """The buffers of :class:`Work` the vehicle stage's command uses (:func:`control_stage`;
-    same names, the same arrays): a narrow tuple (see :class:`StageParams`)."""
+    same names, the same arrays): a narrow tuple (see :class:`ControlParams`)."""
 
     vs: np.ndarray
     dv: np.ndarray
@@ -332,13 +340,19 @@ class PlantWork(NamedTuple):
 
 
 @jit_stage
-def stage_params(ep):
-    """The :class:`StageParams` of ep (no copy)."""
-    return StageParams(ep.mass, ep.inv_mass, ep.damp_lin, ep.damp_quad, ep.centres, ep.axis_u,
-                       ep.axis_v, ep.axis_r, ep.max_force, ep.max_rate, ep.k1, ep.kc1, ep.kr,
-                       ep.k2, ep.kc2, ep.lev_ka, ep.lev_kb, ep.k3, ep.kc3_lx, ep.c_lx, ep.lam,
-                       ep.rbf_width, ep.separable, ep.use_sensors, ep.use_windup,
-                       ep.use_limits, ep.use_lag, ep.use_current, ep.thrust_tau,
+def control_params(ep):
+    """The :class:`ControlParams` of ep (no copy)."""
+    return ControlParams(ep.centres, ep.axis_u, ep.axis_v, ep.axis_r, ep.k1, ep.kc1, ep.kr,
+                         ep.k2, ep.kc2, ep.lev_ka, ep.lev_kb, ep.lam, ep.rbf_width, ep.separable,
+                         ep.use_sensors, ep.use_windup)
+
+
+@jit_stage
+def plant_params(ep):
+    """The :class:`PlantParams` of ep (no copy)."""
+    return PlantParams(ep.mass, ep.inv_mass, ep.damp_lin, ep.damp_quad, ep.max_force,
+                       ep.max_rate, ep.kr, ep.k3, ep.kc3_lx, ep.c_lx, ep.use_sensors,
+                       ep.use_windup, ep.use_limits, ep.use_lag, ep.use_current, ep.thrust_tau,
                        ep.windup_gain, ep.windup_threshold, ep.windup_chen)
 
 
@@ -431,16 +445,15 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     applied force; ws.e (the true error) feeds the performance indexes. The step calls
     :func:`control_stage`, :func:`safety_stage` and :func:`plant_stage` itself, with
     the narrow tuples: a called function taking ep and ws counts all their arrays' references."""
-    sp = stage_params(ep)
-    control_stage(s, t, m, m_dot, y, weights, wc, sp, control_work(ws))
+    control_stage(s, t, m, m_dot, y, weights, wc, control_params(ep), control_work(ws))
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, y, ep, ws)
-    plant_stage(s, t, y, sp, plant_work(ws))
+    plant_stage(s, t, y, plant_params(ep), plant_work(ws))
 
 
 @jit
 def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
-    """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`StageParams`, sw:
+    """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`ControlParams`, sw:
     :class:`ControlWork`; called, it counts their arrays only): tracking error (eq. 18), the
     sensors' view, funnel transform (eqs. 22, 48), virtual control (eq. 49), Levant
     differentiator (eq. 51), features (eq. 7), network output (eq. 54), control law (eq. 50)."""
@@ -470,7 +483,7 @@ def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
 
 @jit
 def plant_stage(s, t, y, sp, sw):
-    """The plant of the vehicle stage for the command in sw.acc (sw: :class:`PlantWork`): the applied force
+    """The plant of the vehicle stage for the command in sw.acc (sp: :class:`PlantParams`, sw: :class:`PlantWork`): the applied force
     (:func:`thrusters`), the plant (eq. 41, in the current), the SPEM (eqs. 52-53), the
     learning signal (eq. 54) and the performance indexes' integrands, into kk[s]."""
     nu = y[NU:NU + 3]
@@ -509,7 +522,7 @@ def thrusters(y, sp, sw, k):
     (vehicles.actuators): sat(tau_a) with a lag (tau_a_dot into k), sat(mu) with limits, mu
     itself without; with anti-windup the auxiliary system's zeta_dot into k. Called, not
     inlined, and only with limits, a lag or anti-windup (without them it is sw.acc);
-    sp, sw: :class:`StageParams`, :class:`PlantWork`."""
+    sp, sw: :class:`PlantParams`, :class:`PlantWork`."""
     acc = sw.acc
     if sp.use_lag:
         lag_rate(sw.acc, sp.mass, y[THRUST:THRUST + 3], sp.thrust_tau, sp.max_rate,
@@ -578,7 +591,8 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    sp = stage_params(ep)  # the vehicle stage's narrow tuples
+    cp = control_params(ep)  # the vehicle stage's narrow tuples
+    pp = plant_params(ep)
     cw = control_work(ws)
     pw = plant_work(ws)
     for s in range(1, 4):
@@ -594,10 +608,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
         rk4_stage(ws.y, ws.kk[s - 1], RK4_NODES[s] * h, ws.ys)
         ts = t + RK4_NODES[s] * h
         m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-        control_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, sp, cw)
+        control_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, cp, cw)
         if ep.use_safety:
             safety_stage(ts, ws.ys, ep, ws)
-        plant_stage(s, ts, ws.ys, sp, pw)
+        plant_stage(s, ts, ws.ys, pp, pw)
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
@@ -613,10 +627,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:
         held_inputs(t_new, s_new, ep, ws)
-    control_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, sp, cw)
+    control_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, cp, cw)
     if ep.use_safety:
         safety_stage(t_new, ws.y, ep, ws)
-    plant_stage(first, t_new, ws.y, sp, pw)
+    plant_stage(first, t_new, ws.y, pp, pw)
 
 
 
@@ -671,5 +685,5 @@ def rhs(t, x, ep):
 
 
 __all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "obstacles_at", "vehicle_stage",
-           "StageParams", "ControlWork", "PlantWork", "control_stage", "plant_stage", "safety_stage",
+           "ControlParams", "PlantParams", "ControlWork", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

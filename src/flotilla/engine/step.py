@@ -483,9 +483,10 @@ def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
 
 @jit
 def plant_stage(s, t, y, sp, sw):
-    """The plant of the vehicle stage for the command in sw.acc (sp: :class:`PlantParams`, sw: :class:`PlantWork`): the applied force
-    (:func:`thrusters`), the plant (eq. 41, in the current), the SPEM (eqs. 52-53), the
-    learning signal (eq. 54) and the performance indexes' integrands, into kk[s]."""
+    """The plant of the vehicle stage for the command in sw.acc (sp: :class:`PlantParams`,
+    sw: :class:`PlantWork`): the applied force (:func:`thrusters`), the plant (eq. 41, in the
+    current), the SPEM (eqs. 52-53), the learning signal (eq. 54) and the performance
+    indexes' integrands, into kk[s]."""
     nu = y[NU:NU + 3]
     k = sw.kk[s]
     nu_in = velocity_view(sp.use_sensors, y, sw.nu_m)

@@ -34,8 +34,8 @@ from ..formation.reference import slot_states
 from ..formation.virtual_structure import vsp_input
 from ..integrate import RK4_NODES, rk4_combine, rk4_stage
 from ..learning.composite import (feature_dots, learning_signal, network_output,
-                                  prediction_error, spem, weight_coefficients, weight_rate,
-                                  weight_update)
+                                  prediction_error, spem, spem_rate, weight_coefficients,
+                                  weight_rate, weight_update)
 from ..learning.rbf import axis_gaussians, features, tensor_features
 from ..control.anti_windup import auxiliary_rate, compensated_virtual_control
 from ..control.safety import safety_filter_robust, scratch_rows
@@ -44,7 +44,7 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from ..vmath import cos_sin, jit, jit_stage, sig
+from ..vmath import cos_sin, jit, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
@@ -407,7 +407,7 @@ def safety_stage(t, y, ep, ws):
         for a in range(2):
             for i in range(nu_in.shape[1]):
                 x = nu_in[a, i] - nu_hat[a, i]
-                ws.safe_d[a, i] = ep.k3 * x + ep.kc3_lx * sig(x, ep.kr)
+                ws.safe_d[a, i] = spem_rate(-0.0, x, ep.k3, ep.kc3_lx, ep.kr)
     for i in range(nu_in.shape[1]):
         c, sn = cos_in[i], sin_in[i]
         u, v, r = nu_in[0, i], nu_in[1, i], nu_in[2, i]

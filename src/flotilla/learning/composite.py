@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vmath import flat, fma, jit, jit_sum, sig
+from ..vmath import flat, fma, jit, jit_stage, jit_sum, sig
 
 
 @jit
@@ -40,6 +40,16 @@ def prediction_error(nu, nu_hat, chi):
         cf[k] = nf[k] - hf[k]
 
 
+@jit_stage  # inlined into the loop over agents: a call would stop its vectorisation
+def spem_rate(base, x, k3, kc3_lx, kr):
+    """One component of eq. 53, base + k3 chi + kc3 lx^kr sig(chi)^kr, summed left to right,
+    for chi = ``x`` and base = W^T phi + M^-1 mu. With base = -0.0 (the exact additive identity
+    of IEEE arithmetic) it is the SPEM's correction k3 chi + kc3 lx^kr sig(chi)^kr alone, bit
+    for bit: the running estimate of what the network misses (the safety filter's prediction,
+    control.safety)."""
+    return base + k3 * x + kc3_lx * sig(x, kr)
+
+
 @jit
 def spem(f_hat, acc, chi, k3, kc3_lx, kr, nu_hat_dot):
     """nu_hat_dot of eq. 53 into ``nu_hat_dot`` (3, N); ``acc`` = M^-1 mu and ``kc3_lx`` =
@@ -49,8 +59,7 @@ def spem(f_hat, acc, chi, k3, kc3_lx, kr, nu_hat_dot):
     cf = flat(chi)
     of = flat(nu_hat_dot)
     for k in range(cf.shape[0]):
-        x = cf[k]
-        of[k] = ff[k] + af[k] + k3 * x + kc3_lx * sig(x, kr)
+        of[k] = spem_rate(ff[k] + af[k], cf[k], k3, kc3_lx, kr)
 
 
 @jit

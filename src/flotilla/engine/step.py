@@ -592,7 +592,10 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    cp = control_params(ep)  # the vehicle stage's narrow tuples
+    # The vehicle stage's narrow tuples. Its parts (command, filter, plant) are spelled out
+    # below as in vehicle_stage: an inlined helper taking ep and ws with the filter's branch
+    # made the paper run cost 1.82 s of CPU instead of 1.57 s (measured 2026-12-15).
+    cp = control_params(ep)
     pp = plant_params(ep)
     cw = control_work(ws)
     pw = plant_work(ws)
@@ -632,8 +635,6 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     if ep.use_safety:
         safety_stage(t_new, ws.y, ep, ws)
     plant_stage(first, t_new, ws.y, pp, pw)
-
-
 
 
 class Outputs(NamedTuple):

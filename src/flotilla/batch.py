@@ -84,14 +84,14 @@ def stack_watch(watches: Sequence[Watch], sources: Sequence[str] | None = None) 
     return _stack(watches, Watch, _SHAPE_KEYS, sources or ["<scenario>"] * len(watches))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def watch_at(W, b):
     """Scenario b of a stacked Watch."""
     return Watch(W.stall_speed[b], W.stall_time[b], W.stall_ends_run[b], W.transient[b],
                  W.settle_band[b], W.grid_lo[b], W.grid_hi[b], W.collision_ends_run[b])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def monitor_at(M, b):
     """Scenario b of a stacked Monitor (views: the loop's updates land in M)."""
     return Monitor(M.min_obstacle[b], M.min_obstacle_agent[b], M.min_pair[b],
@@ -109,7 +109,7 @@ def _at(stacked: NamedTuple, b: int) -> NamedTuple:
     return type(stacked)(*[f[b] for f in stacked])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def copy_sample(rec, b, j, r, i):
     """rec[b, j] = r[i] for every field of a Record (rec has the scenario axis)."""
     rec.time[b, j] = r.time[i]
@@ -131,7 +131,7 @@ def copy_sample(rec, b, j, r, i):
     rec.measured_pose[b, j] = r.measured_pose[i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
            t_event, active, rec, n_saved):
     """Write what one chunk of scenario b returned (state, step count, the chunk's obstacle
@@ -151,7 +151,7 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
     t_event[b] = t_ev
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=True)
 def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, agent, axis,
                     t_event, active, rec, n_saved, ep):
     """Advance scenario b, if it is still running (code[b] == OK, steps[b] < n_total), by up

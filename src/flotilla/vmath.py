@@ -50,14 +50,23 @@ from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
-#: The one set of compile options of the compiled core.
-jit = njit(cache=True, error_model="numpy")
+#: The one set of compile options of the compiled core. Without Numba's runtime (``_nrt=False``):
+#: no reference counting, so the step hands its tuples of dozens of arrays to its stages for
+#: nothing (with it, two atomic operations per array and call took a third of the paper run:
+#: 1.57 -> 0.96 s). Such a function allocates nothing and returns no array (Numba refuses a
+#: new one; an argument returned would be released once too often by a caller that counts);
+#: tests/test_compile_rules.py checks this and that nothing leaks.
+jit = njit(cache=True, error_model="numpy", _nrt=False)
+#: For the functions that allocate (a chunk's buffers and records, the initial state) or
+#: return arrays: with reference counting, stated (unset, a function would take its first
+#: caller's mode).
+jit_alloc = njit(cache=True, error_model="numpy", _nrt=True)
 #: :data:`jit` plus reassociation and multiply-add contraction, for the dot products over the
 #: RBF nodes only (learning.composite.network_output).
-jit_sum = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+jit_sum = njit(cache=True, error_model="numpy", _nrt=False, fastmath={"reassoc", "contract"})
 #: For the stage functions of the engine's step (engine.step): inlined into the step at the
-#: Numba level, so the dozens of arrays of the work and parameter tuples they receive are not
-#: reference-counted (two atomic operations each) at every call; 500 s paper run 1.39 -> 1.29 s.
+#: Numba level (a call would pass the dozens of arrays of the work and parameter tuples as
+#: arguments); compiled in the mode of their caller. 500 s paper run 1.39 -> 1.29 s.
 jit_stage = njit(cache=True, error_model="numpy", inline="always")
 #: The scalar functions below are inlined where they are called (into the loops over agents):
 #: left to LLVM's cost model, the larger ones stay calls, and a call stops vectorisation.
@@ -347,5 +356,5 @@ def wrap_angle(x):
     return w + 2.0 * np.pi if w < -np.pi else w
 
 
-__all__ = ["jit", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
+__all__ = ["jit", "jit_alloc", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
            "wrap_angle", "cos_sin", "flat", "view", "fma"]

@@ -45,7 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..vmath import jit, view
+from ..vmath import jit, jit_alloc, jit_stage, view
 
 
 class State(NamedTuple):
@@ -84,7 +84,7 @@ def state_size(n, n_rbf):
     return n * (3 + 3 + 2 + 2 + 1 + 3 + 3 + 3 + 3 * n_rbf + 4 + 3 + 3 + 6) + 2
 
 
-@jit
+@jit_stage
 def unpack(x, n, n_rbf):
     """Views of the flat vector x as a :class:`State`."""
     a = 0
@@ -119,7 +119,7 @@ def unpack(x, n, n_rbf):
                  windup, sensor_bias, current_offset)
 
 
-@jit
+@jit_alloc
 def empty_state(n, n_rbf):
     """A zero flat vector and its :class:`State` views."""
     x = np.zeros(state_size(n, n_rbf))
@@ -260,7 +260,7 @@ class Record(NamedTuple):
     measured_pose: np.ndarray  #: eta_m, the pose the controller sees (vehicles.sensors)
 
 
-@jit
+@jit_alloc
 def new_record(n_save, n):
     z3 = np.zeros((n_save, n, 3))
     return Record(np.zeros(n_save), z3.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(n_save),
@@ -269,7 +269,7 @@ def new_record(n_save, n):
                   z3.copy(), z3.copy())
 
 
-@jit
+@jit_alloc
 def truncate(rec, j):
     """The first j samples of a record (views)."""
     return Record(rec.time[:j], rec.pose[:j], rec.velocity[:j], rec.desired_pose[:j],

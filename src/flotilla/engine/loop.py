@@ -28,7 +28,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
-from ..vmath import jit
+from ..vmath import jit, jit_alloc
 from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
                      new_record, prepare, truncate, unpack)
@@ -67,12 +67,16 @@ def store(rec, j, t, x, ep, ws):
             rec.vsp_velocity[j, i, a] = s.vsp_velocity[i, a]
             rec.desired_pose[j, i, a] = s.vsp_position[i, a]
         rec.desired_pose[j, i, 2] = s.psi_d[i]
-        rec.weight_norm[j, i] = np.sqrt(np.sum(s.weights[i] ** 2))
+        w2 = 0.0
+        for a in range(3):
+            for k in range(s.weights.shape[2]):
+                w2 += s.weights[i, a, k] * s.weights[i, a, k]
+        rec.weight_norm[j, i] = np.sqrt(w2)
         for a in range(4):
             rec.integrals[j, i, a] = s.integrals[i, a]
 
 
-@jit
+@jit_alloc
 def diagnose(t, x, x_new, dt, ep, w, mon, ws):
     """Re-integrate a step that turned the state non-finite in SUBSTEPS sub-steps; (code,
     agent, axis, time) of what happened first."""
@@ -100,7 +104,7 @@ def diagnose(t, x, x_new, dt, ep, w, mon, ws):
     return DIVERGED, max(bad, 0), -1, t + dt
 
 
-@jit
+@jit_alloc
 def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
     """Advance x from step k0 by up to n_steps RK4 steps of the closed loop.
 

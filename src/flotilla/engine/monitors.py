@@ -30,7 +30,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells, pairs_within
-from ..vmath import jit
+from ..vmath import jit, jit_alloc
 from .layout import (COLLISION, DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI,
                      VSP_STALLED, unpack)
 from .step import obstacles_at
@@ -50,7 +50,7 @@ def all_finite(x):
     return worst < expo
 
 
-@jit
+@jit_alloc
 def first_nonfinite_agent(s):
     """The first agent with a non-finite entry in any field of the State views s, or -1."""
     for i in range(s.pose.shape[0]):
@@ -255,7 +255,9 @@ def check(t, x, dt, ep, w, mon, ws):
     i, a = funnel_violation(ws.e, m)
     if i >= 0:
         return LEFT_FUNNEL, i, a, False
-    obstacles = obstacles_at(t, ep, ws) if ep.use_moving else ep.obstacles  # where at t
+    if ep.use_moving:  # where they are at t
+        obstacles_at(t, ep, ws)
+    obstacles = ws.obstacles
     code, i, k, active = obstacle_check(s, obstacles, ep.r_safe)
     if code != OK:
         return code, i, k, False

@@ -44,7 +44,7 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from ..vmath import cos_sin, jit, jit_stage
+from ..vmath import cos_sin, jit, jit_alloc, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
@@ -113,7 +113,7 @@ class Work(NamedTuple):
     safe_d: np.ndarray  #: (2, N) the SPEM's correction added to f_hat (safety.prediction)
 
 
-@jit
+@jit_alloc
 def new_work(ep, dt):
     n = ep.slot_offset.shape[1]
     n_p = ep.centres.shape[0]
@@ -143,15 +143,13 @@ def new_work(ep, dt):
 @jit
 def obstacles_at(t, ep, ws):
     """The obstacles [O_x, O_y, R_k] (K, 3) at time t: the fixed ones of ep, or the moving
-    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity). A called
-    function (its callers skip the call when nothing moves: a call, like an inlined
-    function's branch, counts the references of every array of ep and ws)."""
+    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity; with fixed
+    obstacles ws.obstacles is ep's copy). A called function, and its callers skip the call
+    when nothing moves: a call passes every array of ep and ws as arguments."""
     if ep.use_moving:
         obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
                        ep.obstacle_points, ep.obstacle_velocity, ws.obstacles,
                        ws.obstacle_velocity)
-        return ws.obstacles
-    return ep.obstacles
 
 
 @jit
@@ -174,7 +172,8 @@ def slots_at(t, ep, ws):
 def stage_inputs(t, ep, ws):
     """What moves with time for the VSPs' stage at t: the moving obstacles into ws.obstacles
     (and their velocities) and the slots into ws.slot_q, slot_p, slot_a. Called, and only
-    when something moves or the slots are general (a call counts every array's references)."""
+    when something moves or the slots are general (a call passes every array of ep and ws:
+    Numba flattens tuples into arguments)."""
     if ep.use_moving:
         obstacles_at(t, ep, ws)
     if ep.general_slots:
@@ -185,8 +184,7 @@ def stage_inputs(t, ep, ws):
 def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47), with
     the obstacles of ws.obstacles (ep's copy, or the moving ones at t) and the slots at t
-    (:func:`stage_inputs`, which the caller runs first when they move). No branch: an inlined
-    function's branch on a tuple argument counts the references of all the tuple's arrays."""
+    (:func:`stage_inputs`, which the caller runs first when they move)."""
     v = ws.vs[s]
     d = ws.dv[s]
     vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
@@ -210,8 +208,7 @@ def stage_features(s, nu, separable, width, centres, axis_u, axis_v, axis_r, gu,
                    phi, dots):
     """RBF features phi[s] (N, P) of eq. 7 at the stage velocities nu (3, N), and the dot
     products with the earlier stages (learning.composite.feature_dots). Takes the arrays it
-    needs, not ep and ws: an inlined function's branch on a tuple argument can make the step
-    count the references of all the tuple's arrays (engine.step.obstacles_at)."""
+    needs, not ep and ws."""
     if separable:
         inv_two_j = 1.0 / (2.0 * width)
         axis_gaussians(nu[0], axis_u, inv_two_j, gu[s])
@@ -242,7 +239,8 @@ def index_rates(t, e, f, f_hat, out):
 class ControlParams(NamedTuple):
     """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage's command
     reads (:func:`control_stage`; same names): a narrow tuple, because a called function
-    taking a tuple counts the references of all its arrays (four here, about 37 in ep)."""
+    receives every field of its tuples as arguments (Numba flattens them: four arrays here,
+    about 37 in ep). Passing ep and ws instead made the paper run 1.08 s against 0.96 s."""
 
     centres: np.ndarray
     axis_u: np.ndarray
@@ -419,10 +417,10 @@ def safety_stage(t, y, ep, ws):
         bv = ws.f_hat[1, i] + ws.safe_d[1, i] + ws.acc[1, i] + r * u
         ws.safe_a[0, i] = c * bu - sn * bv
         ws.safe_a[1, i] = sn * bu + c * bv
-    moving = ep.safety_obstacles and ep.use_moving
-    obstacles = obstacles_at(t, ep, ws) if moving else ep.obstacles
+    if ep.safety_obstacles and ep.use_moving:
+        obstacles_at(t, ep, ws)
     safety_filter_robust(ws.safe_x, ws.safe_v, ws.safe_a, ep.hull_radius, ep.safety_margin,
-                         obstacles, ws.obstacle_velocity, ep.safety_obstacles, ep.safety_k0,
+                         ws.obstacles, ws.obstacle_velocity, ep.safety_obstacles, ep.safety_k0,
                          ep.safety_k1, ws.safe_G, ws.safe_b, ws.safe_out, ws.safe_status,
                          ep.safety_robust, np.inf)
     for i in range(nu_in.shape[1]):
@@ -444,7 +442,7 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
     applied force; ws.e (the true error) feeds the performance indexes. The step calls
     :func:`control_stage`, :func:`safety_stage` and :func:`plant_stage` itself, with
-    the narrow tuples: a called function taking ep and ws counts all their arrays' references."""
+    the narrow tuples (:class:`ControlParams`)."""
     control_stage(s, t, m, m_dot, y, weights, wc, control_params(ep), control_work(ws))
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, y, ep, ws)
@@ -490,7 +488,9 @@ def plant_stage(s, t, y, sp, sw):
     nu = y[NU:NU + 3]
     k = sw.kk[s]
     nu_in = velocity_view(sp.use_sensors, y, sw.nu_m)
-    acc = thrusters(y, sp, sw, k) if sp.use_limits or sp.use_windup else sw.acc
+    if sp.use_limits or sp.use_windup:
+        thrusters(y, sp, sw, k)
+    acc = applied(sp.use_limits, sw.acc, sw.acc_app)
     kinematics(nu, sw.cos, sw.sin, k[POSE:POSE + 3])  # eq. 41
     if sp.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
         body_current(sw.current, sw.cos, sw.sin, sw.nu_cur)
@@ -520,23 +520,20 @@ def measured_inputs(m, y, eta_d, noise, pose_m, nu_m, cos_m, sin_m, e_raw, e_m):
 @jit
 def thrusters(y, sp, sw, k):
     """M^-1 tau, the acceleration the thrusters apply for the command sw.acc = M^-1 mu
-    (vehicles.actuators): sat(tau_a) with a lag (tau_a_dot into k), sat(mu) with limits, mu
-    itself without; with anti-windup the auxiliary system's zeta_dot into k. Called, not
-    inlined, and only with limits, a lag or anti-windup (without them it is sw.acc);
-    sp, sw: :class:`PlantParams`, :class:`PlantWork`."""
-    acc = sw.acc
+    (vehicles.actuators), into sw.acc_app: sat(tau_a) with a lag (tau_a_dot into k), sat(mu)
+    with limits (without, the caller uses sw.acc itself: vehicles.actuators.applied); with
+    anti-windup the auxiliary system's zeta_dot into k. Called, not inlined, and only with
+    limits, a lag or anti-windup; sp, sw: :class:`PlantParams`, :class:`PlantWork`."""
     if sp.use_lag:
         lag_rate(sw.acc, sp.mass, y[THRUST:THRUST + 3], sp.thrust_tau, sp.max_rate,
                  k[THRUST:THRUST + 3])
         saturate_thrust(y[THRUST:THRUST + 3], sp.inv_mass, sp.max_force, sw.acc_app)
-        acc = sw.acc_app
     elif sp.use_limits:
         saturate(sw.acc, sp.mass, sp.inv_mass, sp.max_force, sw.acc_app)
-        acc = sw.acc_app
     if sp.use_windup:
-        auxiliary_rate(sw.e2, sw.acc, acc, y[WINDUP:WINDUP + 3], sp.windup_gain,
-                       sp.windup_threshold, sp.windup_chen, k[WINDUP:WINDUP + 3])
-    return acc
+        auxiliary_rate(sw.e2, sw.acc, applied(sp.use_limits, sw.acc, sw.acc_app),
+                       y[WINDUP:WINDUP + 3], sp.windup_gain, sp.windup_threshold,
+                       sp.windup_chen, k[WINDUP:WINDUP + 3])
 
 
 @jit
@@ -548,12 +545,12 @@ def evaluate(t, x, ep, ws):
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     v = ws.vs[first]
     load_vsps(s, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI])
-    if ep.use_moving or ep.general_slots:  # a call counts every array's references
+    if ep.use_moving or ep.general_slots:  # a call passes every array of ep and ws
         stage_inputs(t, ep, ws)
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    if ep.use_sensors or ep.use_variation:  # a call counts every array's references
+    if ep.use_sensors or ep.use_variation:  # a call passes every array of ep and ws
         held_inputs(t, s, ep, ws)
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
@@ -593,8 +590,8 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
     # The vehicle stage's narrow tuples. Its parts (command, filter, plant) are spelled out
-    # below as in vehicle_stage: an inlined helper taking ep and ws with the filter's branch
-    # made the paper run cost 1.82 s of CPU instead of 1.57 s (measured 2026-12-15).
+    # below as in vehicle_stage: calling vehicle_stage with ep and ws made the paper run cost
+    # 1.08 s of CPU instead of 0.96 s (measured 2026-12-15).
     cp = control_params(ep)
     pp = plant_params(ep)
     cw = control_work(ws)
@@ -619,9 +616,12 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
-    s_new.sensor_bias[:] = s_old.sensor_bias  # the discrete states, carried
-    s_new.current_offset[:] = s_old.current_offset
-    if ep.use_bias or ep.use_variation:  # a call counts every array's references
+    for i in range(n):  # the discrete states, carried
+        for a in range(6):
+            s_new.sensor_bias[i, a] = s_old.sensor_bias[i, a]
+    for a in range(2):
+        s_new.current_offset[a] = s_old.current_offset[a]
+    if ep.use_bias or ep.use_variation:  # a call passes every array of ep and ws
         step_discrete(t, t_new, s_new, ep)
     # The first stage of the next step (needs every new VSP and vehicle value).
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
@@ -655,7 +655,7 @@ class Outputs(NamedTuple):
     applied_control: np.ndarray  #: (N, 3) tau = sat(mu), what the thrusters apply
 
 
-@jit
+@jit_alloc
 def rhs(t, x, ep):
     """The closed-loop right-hand side x_dot = F(t, x) as a flat vector (the layout of x), and
     the signals at (t, x): the first stage of :func:`advance` with the weight law (eq. 54)

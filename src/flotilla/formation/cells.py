@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..vmath import jit
+from ..vmath import jit, jit_alloc
 
 
 class Cells(NamedTuple):
@@ -24,7 +24,7 @@ class Cells(NamedTuple):
     fill: np.ndarray  #: (max_cells,) int64 scratch
 
 
-@jit
+@jit_alloc
 def new_cells(n):
     max_cells = 4 * n + 16
     return Cells(np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(max_cells + 1, np.int64),

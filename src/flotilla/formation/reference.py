@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vmath import jit
+from ..vmath import jit, jit_alloc
 
 
-@jit
+@jit_alloc
 def slot_offsets(offsets, heading):
     """R2(psi_r) l_i (eq. 42) for the offset rows l_i of ``offsets`` (N, 2), as (2, N) (m)."""
     c = np.cos(heading)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vmath import flat, fma, jit, jit_stage, jit_sum, sig
+from ..vmath import flat, fma, jit, jit_alloc, jit_stage, jit_sum, sig
 
 
 @jit
@@ -83,7 +83,7 @@ def weight_rate(weights, phi, g, lam, k4, out):
                 out[i, a, j] = lam * (phi[i, j] * g[a, i] - k4 * weights[i, a, j])
 
 
-@jit
+@jit_alloc
 def weight_coefficients(h, leak):
     """RK4 of W_dot = A(t) - L W (eq. 54, L = lam k4, A = lam phi g^T) in closed form:
     stage values W_s = a_s W + sum_{r<s} b_sr A_r and the step end W' = alpha W +

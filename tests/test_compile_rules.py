@@ -1,0 +1,159 @@
+"""The rules that let the compiled core run without Numba's reference counting.
+
+The functions of the core are compiled with ``vmath.jit`` (``_nrt=False``): Numba emits no
+reference counting in them, so a step passes its parameter and work tuples (dozens of arrays)
+to its stages for free. That is safe only under three rules, checked here:
+
+1. Every non-inlined compiled function of the package states its mode (``_nrt`` set), so
+   that no function inherits the mode of whichever caller happened to compile it first.
+2. A function without reference counting returns no array (nor a tuple holding one): a
+   caller with reference counting would release a reference it was never given. Numba
+   enforces this itself except for an array argument returned as it is; a static check of
+   the return statements covers that case.
+3. Nothing leaks: a function without reference counting that received a new reference from
+   a callee would never release it, and the arrays of every chunk would stay allocated.
+   Numba's own allocation counters (``NUMBA_NRT_STATS=1``, in a child process) show that
+   repeated runs leave no allocation behind.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+import json
+import os
+import pkgutil
+import subprocess
+import sys
+import textwrap
+
+from numba.core.registry import CPUDispatcher
+
+import flotilla
+
+#: The packages of the compiled core.
+CORE = ["engine", "control", "formation", "learning", "ocean", "vehicles"]
+CORE_MODULES = ["flotilla.vmath", "flotilla.integrate", "flotilla.batch"]
+
+
+def _core_modules():
+    names = list(CORE_MODULES)
+    for pkg in CORE:
+        mod = importlib.import_module(f"flotilla.{pkg}")
+        names += [m.name for m in pkgutil.walk_packages(mod.__path__, f"flotilla.{pkg}.")]
+        names.append(mod.__name__)
+    return [importlib.import_module(n) for n in names]
+
+
+def _dispatchers():
+    seen = {}
+    for mod in _core_modules():
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
+                seen[f"{mod.__name__}.{name}"] = obj
+    return seen
+
+
+def _inlined(d):
+    return d.targetoptions.get("inline", "never") == "always"
+
+
+def test_the_core_has_compiled_functions():
+    d = _dispatchers()
+    assert len(d) > 100
+    assert "flotilla.engine.step.advance" in d
+
+
+def test_every_called_function_states_its_mode():
+    unstated = [n for n, d in _dispatchers().items()
+                if not _inlined(d) and "_nrt" not in d.targetoptions]
+    assert unstated == []
+
+
+def test_the_step_runs_without_reference_counting():
+    d = _dispatchers()
+    for name in ["engine.step.advance", "engine.step.evaluate", "engine.step.control_stage",
+                 "engine.step.plant_stage", "engine.step.safety_stage",
+                 "engine.monitors.check", "learning.composite.network_output"]:
+        assert d[f"flotilla.{name}"].targetoptions["_nrt"] is False, name
+    for name in ["engine.loop.run_chunk", "engine.step.new_work", "engine.layout.new_record"]:
+        assert d[f"flotilla.{name}"].targetoptions["_nrt"] is True, name
+
+
+def _returned_names(fn):
+    """Names a function's return statements can hand back as they are: a bare name, the
+    branches of ``a if c else b`` and the items of a returned tuple."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    names = set()
+
+    def collect(v):
+        if isinstance(v, ast.Name):
+            names.add(v.id)
+        elif isinstance(v, ast.IfExp):
+            collect(v.body)
+            collect(v.orelse)
+        elif isinstance(v, ast.Tuple):
+            for e in v.elts:
+                collect(e)
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Return) and node.value is not None:
+            collect(node.value)
+    return names
+
+
+#: Arguments returned as they are that are scalars (float64 or int64), not arrays: reviewed.
+SCALARS_PASSED_ON = {
+    "flotilla.control.safety.pair_constraint": {"dx", "dy"},
+    "flotilla.control.safety.obstacle_constraint": {"dx", "dy"},
+    "flotilla.control.safety._fallback": {"anx", "any_"},
+    "flotilla.control.safety._solve": {"anx", "any_"},
+    "flotilla.control.safety._solve_active": {"anx", "any_"},
+    "flotilla.formation.cells._keep_pair": {"m"},
+}
+
+
+def test_no_function_without_reference_counting_returns_an_argument():
+    """Numba refuses to compile a function without reference counting that returns an
+    array it made (a view, a tuple field); the one form it accepts is returning an argument
+    array, which a caller with reference counting would later release once too often. So
+    no such function returns an argument as it is, except the scalars listed (reviewed)."""
+    checked, wrong = 0, []
+    for name, d in _dispatchers().items():
+        if _inlined(d) or d.targetoptions.get("_nrt", True):
+            continue
+        checked += 1
+        args = set(inspect.signature(d.py_func).parameters)
+        returned = (_returned_names(d.py_func) & args) - SCALARS_PASSED_ON.get(name, set())
+        if returned:
+            wrong.append((name, sorted(returned)))
+    assert checked > 100
+    assert wrong == []
+
+
+_LEAK_SCRIPT = """
+import gc, json, flotilla
+from numba.core.runtime import rtsys
+s = flotilla.load_scenario("paper").with_value("simulation.duration", 3.0)
+counts = []
+for _ in range(3):
+    r = flotilla.simulate(s, chunk_steps=100)
+    b = flotilla.simulate_batch(s, seeds=[1, 2], chunk_steps=100, threads=1)
+    del r, b
+    gc.collect()
+    a = rtsys.get_allocation_stats()
+    counts.append([a.alloc - a.free, a.mi_alloc - a.mi_free, a.alloc])
+print(json.dumps(counts))
+"""
+
+
+def test_repeated_runs_leave_no_allocation_behind():
+    env = dict(os.environ, NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", _LEAK_SCRIPT], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    counts = json.loads(out.stdout.strip().splitlines()[-1])
+    (live1, mi1, total1), (live2, mi2, total2), (live3, mi3, total3) = counts
+    assert total3 > total2 > total1  # the runs did allocate (the counters are on)
+    assert live3 == live2 and mi3 == mi2, counts  # and the second and third left nothing

@@ -61,6 +61,11 @@ jit = njit(cache=True, error_model="numpy", _nrt=False)
 #: return arrays: with reference counting, stated (unset, a function would take its first
 #: caller's mode).
 jit_alloc = njit(cache=True, error_model="numpy", _nrt=True)
+#: :data:`jit` for functions only compiled code calls (the step's stages, the monitors): no
+#: wrapper for calls from Python, whose unboxing of the parameter and work tuples (about a
+#: hundred arrays) was about a second of compile time per function.
+jit_inner = njit(cache=True, error_model="numpy", _nrt=False, no_cpython_wrapper=True,
+                 no_cfunc_wrapper=True)
 #: :data:`jit` plus reassociation and multiply-add contraction, for the dot products over the
 #: RBF nodes only (learning.composite.network_output).
 jit_sum = njit(cache=True, error_model="numpy", _nrt=False, fastmath={"reassoc", "contract"})
@@ -356,5 +361,5 @@ def wrap_angle(x):
     return w + 2.0 * np.pi if w < -np.pi else w
 
 
-__all__ = ["jit", "jit_alloc", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
+__all__ = ["jit", "jit_alloc", "jit_inner", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
            "wrap_angle", "cos_sin", "flat", "view", "fma"]

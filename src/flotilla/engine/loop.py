@@ -28,7 +28,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
-from ..vmath import jit, jit_alloc
+from ..vmath import jit, jit_alloc, jit_inner, jit_stage
 from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
                      new_record, prepare, truncate, unpack)
@@ -41,7 +41,7 @@ from .step import SUBSTEPS, advance, evaluate, new_work
 BOUNDARY_MARGIN = 0.02
 
 
-@jit
+@jit_inner
 def store(rec, j, t, x, ep, ws):
     """Save the state x at t and the signals in ws (the first stage at (t, x)) as sample j."""
     n = ep.slot_offset.shape[1]
@@ -76,10 +76,12 @@ def store(rec, j, t, x, ep, ws):
             rec.integrals[j, i, a] = s.integrals[i, a]
 
 
-@jit_alloc
+@jit_stage
 def diagnose(t, x, x_new, dt, ep, w, mon, ws):
     """Re-integrate a step that turned the state non-finite in SUBSTEPS sub-steps; (code,
-    agent, axis, time) of what happened first."""
+    agent, axis, time) of what happened first. Inlined into run_chunk, its one caller: as a
+    function of its own it cost 7 s of compile time, LLVM optimising again the evaluate and
+    advance it calls (Numba links every callee into its caller's module)."""
     n = ep.slot_offset.shape[1]
     h = dt / SUBSTEPS
     xs = x.copy()

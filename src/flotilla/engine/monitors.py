@@ -30,7 +30,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import MEASURED_MARGIN
 from ..control.funnel import funnel
 from ..formation.cells import closest_pair_all, closest_pair_cells, pairs_within
-from ..vmath import jit, jit_alloc
+from ..vmath import jit, jit_alloc, jit_inner
 from .layout import (COLLISION, DIVERGED, ENTERED_OBSTACLE, LEFT_FUNNEL, OK, VSP_PSI,
                      VSP_STALLED, unpack)
 from .step import obstacles_at
@@ -105,7 +105,7 @@ def obstacle_check(s, obstacles, r_safe):
     return OK, -1, -1, active
 
 
-@jit
+@jit_inner
 def distance_monitors(t, s, obstacles, use_cells, pos, cl, mon):
     """Minimum AUV distance to each obstacle centre and between AUVs (``pos`` (2, N) scratch)."""
     n = s.pose.shape[0]
@@ -134,7 +134,7 @@ def distance_monitors(t, s, obstacles, use_cells, pos, cl, mon):
         mon.min_pair_time[0] = t
 
 
-@jit
+@jit_inner
 def agent_monitors(t, dt, s, e, m, acc, mass, psi_d_dot, w, mon):
     """Error ranges, settling, funnel margin, max |mu|, RBF-grid exit time, max |psi_d_dot|
     and stall timers of every agent. Returns the first agent whose stall event began now,
@@ -177,7 +177,7 @@ def agent_monitors(t, dt, s, e, m, acc, mass, psi_d_dot, w, mon):
     return stalled
 
 
-@jit
+@jit_inner
 def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
     """Time with some axis of the applied force tau = M acc_app at its limit, max |tau| per
     axis, and the control energy sum of |tau . nu| dt (a right Riemann sum over the steps:
@@ -197,7 +197,7 @@ def actuator_monitors(dt, s, acc_app, mass, max_force, mon):
             mon.control_energy[i] += abs(power) * dt
 
 
-@jit
+@jit_inner
 def collision_monitors(t, pos, hull_radius, hull_max, use_cells, cl, pi, pj, pd, mon):
     """Hull overlaps at t: a pair (i, j) whose centres ``pos`` (2, N) are closer than
     r_i + r_j. A new overlap opens an event [i, j, onset, least distance, its time, end]; an
@@ -234,7 +234,7 @@ def collision_monitors(t, pos, hull_radius, hull_max, use_cells, cl, pi, pj, pd,
     return first_i, first_j
 
 
-@jit
+@jit_inner
 def sensor_monitors(dt, e_raw, m, mon):
     """Time each agent's measured error was at the funnel wall (kept inside it for the
     controller: vehicles.sensors.keep_inside)."""
@@ -246,7 +246,7 @@ def sensor_monitors(dt, e_raw, m, mon):
                 break
 
 
-@jit
+@jit_inner
 def check(t, x, dt, ep, w, mon, ws):
     """The checks and monitor updates for a finite state x at t, from the signals the step
     left in ws. Returns (code, agent, axis, active)."""
@@ -283,7 +283,7 @@ def check(t, x, dt, ep, w, mon, ws):
     return OK, -1, -1, active
 
 
-@jit
+@jit_inner
 def observe(t, x, dt, ep, w, mon, ws):
     """The non-finite test, then :func:`check`."""
     bad = first_nonfinite_agent(unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0]))

@@ -44,7 +44,7 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from ..vmath import cos_sin, jit, jit_alloc, jit_stage
+from ..vmath import cos_sin, jit, jit_alloc, jit_inner, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
@@ -140,7 +140,7 @@ def new_work(ep, dt):
                 np.zeros((2, n)))
 
 
-@jit
+@jit_inner
 def obstacles_at(t, ep, ws):
     """The obstacles [O_x, O_y, R_k] (K, 3) at time t: the fixed ones of ep, or the moving
     ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity; with fixed
@@ -152,7 +152,7 @@ def obstacles_at(t, ep, ws):
                        ws.obstacle_velocity)
 
 
-@jit
+@jit_inner
 def slots_at(t, ep, ws):
     """The slots at time t into ws.slot_q, slot_p, slot_a: the TRP on its path
     (formation.paths) or on the line, the formation's shape through its changes
@@ -168,7 +168,7 @@ def slots_at(t, ep, ws):
                 ep.change_blend, ep.change_offsets, ws.slot_q, ws.slot_p, ws.slot_a)
 
 
-@jit
+@jit_inner
 def stage_inputs(t, ep, ws):
     """What moves with time for the VSPs' stage at t: the moving obstacles into ws.obstacles
     (and their velocities) and the slots into ws.slot_q, slot_p, slot_a. Called, and only
@@ -388,7 +388,7 @@ def controller_view(use_sensors, y, pose_m, nu_m, cos_m, sin_m, e_m, cos, sin, e
     return pose_in, velocity_view(use_sensors, y, nu_m), cos_in, sin_in, e_in
 
 
-@jit
+@jit_inner
 def safety_stage(t, y, ep, ws):
     """The safety-barrier filter (control.safety) on the commanded motion, in place on
     ws.acc = M^-1 mu: each agent's earth-frame position, velocity and nominal acceleration
@@ -433,7 +433,7 @@ def safety_stage(t, y, ep, ws):
                             - nu_in[2, i] * nu_in[0, i])
 
 
-@jit
+@jit_stage
 def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     """Derivative kk[s] of the vehicle block at stage values y (NV, N), time t, funnel
     (m, m_dot), given the VSP stage s in ws and W^T = ``weights`` at the start of the step.
@@ -449,7 +449,7 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     plant_stage(s, t, y, plant_params(ep), plant_work(ws))
 
 
-@jit
+@jit_inner
 def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
     """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`ControlParams`, sw:
     :class:`ControlWork`; called, it counts their arrays only): tracking error (eq. 18), the
@@ -479,7 +479,7 @@ def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
                 sw.z, sw.h_inv, sp.k2, sp.kc2, sp.kr, sw.e2, sw.acc)  # eq. 50
 
 
-@jit
+@jit_inner
 def plant_stage(s, t, y, sp, sw):
     """The plant of the vehicle stage for the command in sw.acc (sp: :class:`PlantParams`,
     sw: :class:`PlantWork`): the applied force (:func:`thrusters`), the plant (eq. 41, in the
@@ -517,7 +517,7 @@ def measured_inputs(m, y, eta_d, noise, pose_m, nu_m, cos_m, sin_m, e_raw, e_m):
     keep_inside(e_raw, m, e_m)
 
 
-@jit
+@jit_inner
 def thrusters(y, sp, sw, k):
     """M^-1 tau, the acceleration the thrusters apply for the command sw.acc = M^-1 mu
     (vehicles.actuators), into sw.acc_app: sat(tau_a) with a lag (tau_a_dot into k), sat(mu)
@@ -555,7 +555,7 @@ def evaluate(t, x, ep, ws):
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
 
-@jit
+@jit_inner
 def held_inputs(t, s, ep, ws):
     """What is held over the step from t: the sensors' noise sample (white + the state's bias;
     vehicles.sensors) and the current over ground (the state's variation; ocean.current)."""
@@ -568,7 +568,7 @@ def held_inputs(t, s, ep, ws):
         current_velocity(ep.current_speed, ep.current_direction, s.current_offset, ws.current)
 
 
-@jit
+@jit_inner
 def step_discrete(t, t_new, s_new, ep):
     """The discrete states from t to t_new in s_new (which holds them at t): the sensors'
     bias and the current's variation, stepped exactly when a new sample begins."""

@@ -73,9 +73,9 @@ def test_every_called_function_states_its_mode():
 
 def test_the_step_runs_without_reference_counting():
     d = _dispatchers()
-    for name in ["engine.step.advance", "engine.step.evaluate", "engine.step.control_stage",
-                 "engine.step.plant_stage", "engine.step.safety_stage",
-                 "engine.monitors.check", "learning.composite.network_output"]:
+    for name in ["engine.step.advance", "engine.step.evaluate", "engine.step.safety_stage",
+                 "engine.step.thrusters", "engine.monitors.check",
+                 "learning.composite.network_output", "learning.composite.weight_update"]:
         assert d[f"flotilla.{name}"].targetoptions["_nrt"] is False, name
     for name in ["engine.loop.run_chunk", "engine.step.new_work", "engine.layout.new_record"]:
         assert d[f"flotilla.{name}"].targetoptions["_nrt"] is True, name

@@ -240,7 +240,9 @@ class ControlParams(NamedTuple):
     """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage's command
     reads (:func:`control_stage`; same names): a narrow tuple, because a called function
     receives every field of its tuples as arguments (Numba flattens them: four arrays here,
-    about 37 in ep). Passing ep and ws instead made the paper run 1.08 s against 0.96 s."""
+    about 37 in ep). With the stages called, passing ep and ws made the paper run 1.08 s
+    against 0.96 s; now that they are inlined it measured the same (0.891 s against 0.887 s),
+    and :func:`thrusters`, which is called, takes the narrow PlantParams and PlantWork."""
 
     centres: np.ndarray
     axis_u: np.ndarray
@@ -440,19 +442,18 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     Leaves the stage's signals (e1, nu_c, mu = M acc, f, W^T phi, chi) in ws. The controller
     sees the true pose and velocity, or with [sensors] the measured ones (ws.noise, held over
     the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
-    applied force; ws.e (the true error) feeds the performance indexes. The step calls
-    :func:`control_stage`, :func:`safety_stage` and :func:`plant_stage` itself, with
-    the narrow tuples (:class:`ControlParams`)."""
+    applied force; ws.e (the true error) feeds the performance indexes. Inlined, as are
+    :func:`control_stage` and :func:`plant_stage` (:class:`ControlParams`)."""
     control_stage(s, t, m, m_dot, y, weights, wc, control_params(ep), control_work(ws))
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, y, ep, ws)
     plant_stage(s, t, y, plant_params(ep), plant_work(ws))
 
 
-@jit_inner
+@jit_stage
 def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
     """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`ControlParams`, sw:
-    :class:`ControlWork`; called, it counts their arrays only): tracking error (eq. 18), the
+    :class:`ControlWork`; inlined into the step: 0.94 -> 0.89 s): tracking error (eq. 18), the
     sensors' view, funnel transform (eqs. 22, 48), virtual control (eq. 49), Levant
     differentiator (eq. 51), features (eq. 7), network output (eq. 54), control law (eq. 50)."""
     pose = y[POSE:POSE + 3]
@@ -479,7 +480,7 @@ def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
                 sw.z, sw.h_inv, sp.k2, sp.kc2, sp.kr, sw.e2, sw.acc)  # eq. 50
 
 
-@jit_inner
+@jit_stage
 def plant_stage(s, t, y, sp, sw):
     """The plant of the vehicle stage for the command in sw.acc (sp: :class:`PlantParams`,
     sw: :class:`PlantWork`): the applied force (:func:`thrusters`), the plant (eq. 41, in the
@@ -589,13 +590,6 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    # The vehicle stage's narrow tuples. Its parts (command, filter, plant) are spelled out
-    # below as in vehicle_stage: calling vehicle_stage with ep and ws made the paper run cost
-    # 1.08 s of CPU instead of 0.96 s (measured 2026-12-15).
-    cp = control_params(ep)
-    pp = plant_params(ep)
-    cw = control_work(ws)
-    pw = plant_work(ws)
     for s in range(1, 4):
         rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
         ts = t + RK4_NODES[s] * h
@@ -605,14 +599,26 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
     v = ws.vs[0]
     store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
-    for s in range(1, 4):
-        rk4_stage(ws.y, ws.kk[s - 1], RK4_NODES[s] * h, ws.ys)
-        ts = t + RK4_NODES[s] * h
+    for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
+        if j < 3:
+            s = j + 1
+            rk4_stage(ws.y, ws.kk[j], RK4_NODES[s] * h, ws.ys)
+            ts, y, weights = t + RK4_NODES[s] * h, ws.ys, s_old.weights
+        else:  # one copy of the stage's code for all four (compile time)
+            s = j - 3
+            step_end(t, h, t_new, wc, s_old, s_new, ep, ws)
+            ts, y, weights = t_new, ws.y, s_new.weights
         m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-        control_stage(s, ts, m, m_dot, ws.ys, s_old.weights, wc, cp, cw)
-        if ep.use_safety:
-            safety_stage(ts, ws.ys, ep, ws)
-        plant_stage(s, ts, ws.ys, pp, pw)
+        vehicle_stage(s, ts, m, m_dot, y, weights, wc, ep, ws)
+
+
+@jit_stage
+def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
+    """The end of the step from t to t_new = t + h: the vehicles' RK4 combination into ws.y
+    and s_new, the weights' closed form (eq. 54), the discrete states carried and stepped;
+    then what the first stage of the next step needs before its vehicle stage: the VSPs'
+    stage at t_new (every new VSP value is in s_new) and the inputs held over the step."""
+    n = ep.slot_offset.shape[1]
     rk4_combine(ws.y, ws.kk, h, ws.y)
     weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
     store_vehicles(ws.y, s_new)
@@ -623,18 +629,12 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
         s_new.current_offset[a] = s_old.current_offset[a]
     if ep.use_bias or ep.use_variation:  # a call passes every array of ep and ws
         step_discrete(t, t_new, s_new, ep)
-    # The first stage of the next step (needs every new VSP and vehicle value).
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     if ep.use_moving or ep.general_slots:
         stage_inputs(t_new, ep, ws)
     vsp_stage(first, t_new, ep, ws)
-    m, m_dot = funnel(t_new, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:
         held_inputs(t_new, s_new, ep, ws)
-    control_stage(first, t_new, m, m_dot, ws.y, s_new.weights, wc, cp, cw)
-    if ep.use_safety:
-        safety_stage(t_new, ws.y, ep, ws)
-    plant_stage(first, t_new, ws.y, pp, pw)
 
 
 class Outputs(NamedTuple):

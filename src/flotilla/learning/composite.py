@@ -147,15 +147,23 @@ def network_output(s, weights, phi, wc, lam, dots, g, f_hat):
     reductions compiled with reassociation (vmath.jit_sum)."""
     a_s = wc[s]
     for i in range(weights.shape[0]):
-        for a in range(3):
-            acc = 0.0
-            for j in range(weights.shape[2]):
-                acc += weights[i, a, j] * phi[s, i, j]
-            if s > 0:
-                acc *= a_s
+        acc0 = 0.0
+        acc1 = 0.0
+        acc2 = 0.0
+        for j in range(weights.shape[2]):
+            p = phi[s, i, j]
+            acc0 += weights[i, 0, j] * p
+            acc1 += weights[i, 1, j] * p
+            acc2 += weights[i, 2, j] * p
+        f_hat[0, i] = acc0
+        f_hat[1, i] = acc1
+        f_hat[2, i] = acc2
+        if s > 0:
+            for a in range(3):
+                acc = f_hat[a, i] * a_s
                 for r in range(s):
                     acc += wc[4 + 4 * s + r] * lam * dots[r, i] * g[r, a, i]
-            f_hat[a, i] = acc
+                f_hat[a, i] = acc
 
 
 @jit

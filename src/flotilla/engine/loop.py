@@ -28,7 +28,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
-from ..vmath import jit, jit_alloc, jit_inner, jit_stage
+from ..vmath import jit, jit_alloc, jit_inner, jit_stage, jit_sum
 from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
                      new_record, prepare, truncate, unpack)
@@ -39,6 +39,19 @@ from .step import SUBSTEPS, advance, evaluate, new_work
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
 #: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
 BOUNDARY_MARGIN = 0.02
+
+
+@jit_sum
+def sum_of_squares(w):
+    """The sum of w^2 over a C-contiguous (3, P) block (one agent's weights), for the
+    record's ||W||_F. Reassociated (vmath.jit_sum): a sequential sum of 3P = 441 terms is
+    bound by the latency of the additions (about 0.7 us per sample, 4 % of a paper run), and
+    the recorded norm is a diagnostic the dynamics never read (rounding: ~1e-16 relative)."""
+    acc = 0.0
+    for a in range(w.shape[0]):
+        for k in range(w.shape[1]):
+            acc += w[a, k] * w[a, k]
+    return acc
 
 
 @jit_inner
@@ -67,11 +80,7 @@ def store(rec, j, t, x, ep, ws):
             rec.vsp_velocity[j, i, a] = s.vsp_velocity[i, a]
             rec.desired_pose[j, i, a] = s.vsp_position[i, a]
         rec.desired_pose[j, i, 2] = s.psi_d[i]
-        w2 = 0.0
-        for a in range(3):
-            for k in range(s.weights.shape[2]):
-                w2 += s.weights[i, a, k] * s.weights[i, a, k]
-        rec.weight_norm[j, i] = np.sqrt(w2)
+        rec.weight_norm[j, i] = np.sqrt(sum_of_squares(s.weights[i]))
         for a in range(4):
             rec.integrals[j, i, a] = s.integrals[i, a]
 

@@ -11,9 +11,11 @@ to its stages for free. That is safe only under three rules, checked here:
    enforces this itself except for an array argument returned as it is; a static check of
    the return statements covers that case.
 3. Nothing leaks: a function without reference counting that received a new reference from
-   a callee would never release it, and the arrays of every chunk would stay allocated.
+   a callee would never release it, and the arrays of every chunk would stay allocated. No
+   such function calls a counting one that returns arrays (a check of the source), and
    Numba's own allocation counters (``NUMBA_NRT_STATS=1``, in a child process) show that
-   repeated runs leave no allocation behind.
+   repeated runs, with every section of the engine on and in a batch, leave no allocation
+   behind.
 """
 
 from __future__ import annotations
@@ -132,15 +134,67 @@ def test_no_function_without_reference_counting_returns_an_argument():
     assert wrong == []
 
 
+#: Functions with reference counting that return no array, so that a function without it may
+#: call them (their own allocations are released inside them).
+NO_ARRAY_RETURNED = {"flotilla.engine.monitors.first_nonfinite_agent"}
+
+
+def _called_names(fn):
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            names.add(f.id if isinstance(f, ast.Name) else getattr(f, "attr", None))
+    return names
+
+
+def test_no_function_without_reference_counting_calls_one_that_returns_a_new_array():
+    """A function without reference counting would never release the reference a counting
+    callee hands back with a new array (a leak of the array, every call). Checked on the
+    source: the counting functions it may call are the ones that return no array; the
+    inlined functions count too, as they may be inlined into a function without it."""
+    d = _dispatchers()
+    counting = {name.rsplit(".", 1)[1]: name for name, f in d.items()
+                if not _inlined(f) and f.targetoptions.get("_nrt") is True
+                and name not in NO_ARRAY_RETURNED}
+    wrong = []
+    for name, f in d.items():
+        if not _inlined(f) and f.targetoptions.get("_nrt", True):
+            continue  # a counting function may call anything
+        if name in ("flotilla.engine.loop.diagnose",):
+            continue  # inlined into run_chunk only (it allocates: Numba refuses it elsewhere)
+        bad = _called_names(f.py_func) & set(counting)
+        if bad:
+            wrong.append((name, sorted(bad)))
+    assert len(counting) >= 8
+    assert wrong == []
+
+
 _LEAK_SCRIPT = """
 import gc, json, flotilla
 from numba.core.runtime import rtsys
+import copy
+from flotilla.scenario import from_dict
 s = flotilla.load_scenario("paper").with_value("simulation.duration", 3.0)
+d = copy.deepcopy(s.given)  # every section of the engine on
+d["obstacle"] = [{"center": [280.0, 190.0], "radius": 10.0},
+                 {"center": [280.0, 110.0], "radius": 10.0, "velocity": [0.0, 0.5]}]
+d["formation"] = {"change": [{"time": 1.0, "blend_time": 1.0, "offsets": s.given.get(
+    "formation", {}).get("offsets") or s.values["formation"]["offsets"]}]}
+every = (from_dict(d, name="every")
+         .with_value("safety.filter", "barrier").with_value("safety.prediction", "spem")
+         .with_value("actuator.max_force", [3000.0, 2500.0, 1500.0])
+         .with_value("actuator.time_constant", 0.1).with_value("actuator.anti_windup", "auxiliary")
+         .with_value("current.speed", 0.3).with_value("current.speed_std", 0.1)
+         .with_value("sensors.pose_std", [0.1, 0.1, 0.01])
+         .with_value("sensors.bias_std", [0.05, 0.05, 0.01, 0.01, 0.01, 0.001]))
 counts = []
 for _ in range(3):
     r = flotilla.simulate(s, chunk_steps=100)
+    e = flotilla.simulate(every, chunk_steps=100)
     b = flotilla.simulate_batch(s, seeds=[1, 2], chunk_steps=100, threads=1)
-    del r, b
+    del r, e, b
     gc.collect()
     a = rtsys.get_allocation_stats()
     counts.append([a.alloc - a.free, a.mi_alloc - a.mi_free, a.alloc])

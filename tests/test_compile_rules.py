@@ -8,14 +8,16 @@ to its stages for free. That is safe only under three rules, checked here:
    that no function inherits the mode of whichever caller happened to compile it first.
 2. A function without reference counting returns no array (nor a tuple holding one): a
    caller with reference counting would release a reference it was never given. Numba
-   enforces this itself except for an array argument returned as it is; a static check of
-   the return statements covers that case.
+   refuses only a bare new array; the return types of every compiled signature of these
+   functions (those compiled here and those in Numba's cache index) are checked, and a
+   static check of the return statements covers functions not compiled yet.
 3. Nothing leaks: a function without reference counting that received a new reference from
    a callee would never release it, and the arrays of every chunk would stay allocated. No
    such function calls a counting one that returns arrays (a check of the source), and
    Numba's own allocation counters (``NUMBA_NRT_STATS=1``, in a child process) show that
-   repeated runs, with every section of the engine on and in a batch, leave no allocation
-   behind.
+   repeated runs, with every section of the engine on, in a batch and ended by faults (a
+   fault's check, a step that overflows), leave no allocation behind. A release too many
+   (rule 2) would not show in these counters: the compiled return types are checked.
 """
 
 from __future__ import annotations
@@ -30,21 +32,14 @@ import subprocess
 import sys
 import textwrap
 
+from numba import types
 from numba.core.registry import CPUDispatcher
 
 import flotilla
 
-#: The packages of the compiled core.
-CORE = ["engine", "control", "formation", "learning", "ocean", "vehicles"]
-CORE_MODULES = ["flotilla.vmath", "flotilla.integrate", "flotilla.batch"]
-
-
 def _core_modules():
-    names = list(CORE_MODULES)
-    for pkg in CORE:
-        mod = importlib.import_module(f"flotilla.{pkg}")
-        names += [m.name for m in pkgutil.walk_packages(mod.__path__, f"flotilla.{pkg}.")]
-        names.append(mod.__name__)
+    """Every module of the package (compiled functions may live anywhere in it)."""
+    names = ["flotilla"] + [m.name for m in pkgutil.walk_packages(flotilla.__path__, "flotilla.")]
     return [importlib.import_module(n) for n in names]
 
 
@@ -55,6 +50,25 @@ def _dispatchers():
             if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
                 seen[f"{mod.__name__}.{name}"] = obj
     return seen
+
+
+def _holds_array(t):
+    if isinstance(t, types.Array):
+        return True
+    if isinstance(t, types.BaseTuple):
+        return any(_holds_array(u) for u in t.types)
+    return False
+
+
+def _signatures(d):
+    """The argument types of every compiled version of d: those of this process and those
+    in its on-disk cache index (Numba's ``_CacheImpl`` index keys: (signature, ...))."""
+    sigs = set(d.overloads)
+    cache = getattr(d, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_load_index", None)
+    if index is not None:
+        sigs |= {key[0] for key in index()}
+    return sigs
 
 
 def _inlined(d):
@@ -103,6 +117,27 @@ def _returned_names(fn):
         if isinstance(node, ast.Return) and node.value is not None:
             collect(node.value)
     return names
+
+
+def test_no_function_without_reference_counting_has_an_array_in_its_return_type(short_paper):
+    flotilla.simulate(short_paper.with_value("simulation.duration", 0.5)
+                      .with_value("safety.filter", "barrier")
+                      .with_value("actuator.max_force", [3000.0, 2500.0, 1500.0])
+                      .with_value("actuator.anti_windup", "auxiliary")
+                      .with_value("sensors.pose_std", [0.1, 0.1, 0.01]))
+    checked, wrong = 0, []
+    for name, d in _dispatchers().items():
+        if _inlined(d) or d.targetoptions.get("_nrt", True):
+            continue
+        for sig in _signatures(d):
+            cres = d.overloads.get(sig) or d.overloads.get(d.compile(sig) and sig)
+            if cres is None:
+                continue
+            checked += 1
+            if _holds_array(cres.signature.return_type):
+                wrong.append((name, str(cres.signature.return_type)))
+    assert checked > 80
+    assert wrong == []
 
 
 #: Arguments returned as they are that are scalars (float64 or int64), not arrays: reviewed.
@@ -175,6 +210,7 @@ _LEAK_SCRIPT = """
 import gc, json, flotilla
 from numba.core.runtime import rtsys
 import copy
+from flotilla.faults import NonFinite, ThrustSpike
 from flotilla.scenario import from_dict
 s = flotilla.load_scenario("paper").with_value("simulation.duration", 3.0)
 d = copy.deepcopy(s.given)  # every section of the engine on
@@ -194,7 +230,11 @@ for _ in range(3):
     r = flotilla.simulate(s, chunk_steps=100)
     e = flotilla.simulate(every, chunk_steps=100)
     b = flotilla.simulate_batch(s, seeds=[1, 2], chunk_steps=100, threads=1)
-    del r, e, b
+    f1 = flotilla.simulate(s, faults=[NonFinite(1.0, 2)], chunk_steps=100)  # a fault's check
+    f2 = flotilla.simulate(s, faults=[ThrustSpike(1.0, 2, (1e200, 0.0, 0.0))],
+                           chunk_steps=100)  # a step that overflows: the sub-step diagnosis
+    assert f1.status == f2.status == "failed", (f1.failure, f2.failure)
+    del r, e, b, f1, f2
     gc.collect()
     a = rtsys.get_allocation_stats()
     counts.append([a.alloc - a.free, a.mi_alloc - a.mi_free, a.alloc])

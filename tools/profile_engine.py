@@ -27,7 +27,8 @@ from flotilla.engine.layout import new_monitor
 from numba import njit
 
 #: Not cached: a cached harness would keep the engine code it inlined when the engine changes.
-jit = njit(error_model="numpy")
+#: Without reference counting, as the engine's own step (flotilla.vmath.jit).
+jit = njit(error_model="numpy", _nrt=False)
 
 
 @jit

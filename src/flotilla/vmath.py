@@ -2,10 +2,13 @@
 
 Every compiled function of flotilla is built with :data:`jit` (``cache=True``, float64, NumPy's
 error model: a division by zero gives inf or NaN, as array arithmetic does, with no zero test
-per division), or with the same options and Numba-level inlining (:data:`jit_stage`, and the
-scalar functions here). The one exception is :data:`jit_sum`, which adds reassociation and
-multiply-add contraction to the few reductions (dot products over the RBF nodes) that need
-them to vectorise; nothing else is compiled with any fast-math flag.
+per division; no reference counting), with the same options and reference counting
+(:data:`jit_alloc`, for what allocates or returns arrays), without a Python wrapper
+(:data:`jit_inner`), or with Numba-level inlining (:data:`jit_stage`, and the scalar
+functions here); the batch kernels in :mod:`flotilla.batch` state their own options.
+:data:`jit_sum` adds reassociation and multiply-add contraction to the few reductions that
+need them to vectorise (dot products over the RBF nodes, the record's weight norm); nothing
+else is compiled with any fast-math flag.
 
 The functions below replace libm calls inside the loops over agents: a call to the C library
 stops LLVM from vectorising a loop (the pip llvmlite ships no vector math library), while
@@ -67,7 +70,8 @@ jit_alloc = njit(cache=True, error_model="numpy", _nrt=True)
 jit_inner = njit(cache=True, error_model="numpy", _nrt=False, no_cpython_wrapper=True,
                  no_cfunc_wrapper=True)
 #: :data:`jit` plus reassociation and multiply-add contraction, for the dot products over the
-#: RBF nodes only (learning.composite.network_output).
+#: RBF nodes (learning.composite.network_output) and the record's weight norm
+#: (engine.loop.sum_of_squares) only.
 jit_sum = njit(cache=True, error_model="numpy", _nrt=False, fastmath={"reassoc", "contract"})
 #: For the stage functions of the engine's step (engine.step): inlined into the step at the
 #: Numba level (a call would pass the dozens of arrays of the work and parameter tuples as

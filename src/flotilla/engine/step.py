@@ -142,9 +142,9 @@ def new_work(ep, dt):
 
 @jit_inner
 def obstacles_at(t, ep, ws):
-    """The obstacles [O_x, O_y, R_k] (K, 3) at time t: the fixed ones of ep, or the moving
-    ones' centres at t in ws.obstacles (velocities in ws.obstacle_velocity; with fixed
-    obstacles ws.obstacles is ep's copy). A called function, and its callers skip the call
+    """Write the obstacles [O_x, O_y, R_k] (K, 3) at time t into ws.obstacles (velocities in
+    ws.obstacle_velocity) when some move; nothing otherwise (ws.obstacles is then ep's copy,
+    made by new_work and never written). A called function, and its callers skip the call
     when nothing moves: a call passes every array of ep and ws as arguments."""
     if ep.use_moving:
         obstacle_state(t, ep.obstacles[:, 2], ep.obstacle_waypoints, ep.obstacle_times,
@@ -524,7 +524,9 @@ def thrusters(y, sp, sw, k):
     (vehicles.actuators), into sw.acc_app: sat(tau_a) with a lag (tau_a_dot into k), sat(mu)
     with limits (without, the caller uses sw.acc itself: vehicles.actuators.applied); with
     anti-windup the auxiliary system's zeta_dot into k. Called, not inlined, and only with
-    limits, a lag or anti-windup; sp, sw: :class:`PlantParams`, :class:`PlantWork`."""
+    limits, a lag or anti-windup; sp, sw: :class:`PlantParams`, :class:`PlantWork`. A lag
+    implies ``use_limits`` (engine.layout.prepare sets it): the caller then applies
+    sw.acc_app."""
     if sp.use_lag:
         lag_rate(sw.acc, sp.mass, y[THRUST:THRUST + 3], sp.thrust_tau, sp.max_rate,
                  k[THRUST:THRUST + 3])

@@ -236,34 +236,13 @@ def index_rates(t, e, f, f_hat, out):
         out[3, i] = t * efn
 
 
-class ControlParams(NamedTuple):
-    """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage's command
-    reads (:func:`control_stage`; same names): a narrow tuple, because a called function
-    receives every field of its tuples as arguments (Numba flattens them: four arrays here,
-    about 37 in ep). With the stages called, passing ep and ws made the paper run 1.08 s
-    against 0.96 s; now that they are inlined it measured the same (0.891 s against 0.887 s),
-    and :func:`thrusters`, which is called, takes the narrow PlantParams and PlantWork."""
-
-    centres: np.ndarray
-    axis_u: np.ndarray
-    axis_v: np.ndarray
-    axis_r: np.ndarray
-    k1: float
-    kc1: float
-    kr: float
-    k2: float
-    kc2: float
-    lev_ka: float
-    lev_kb: float
-    lam: float
-    rbf_width: float
-    separable: bool
-    use_sensors: bool
-    use_windup: bool
-
-
 class PlantParams(NamedTuple):
-    """The fields of EngineParams the vehicle stage's plant reads (:func:`plant_stage`)."""
+    """The fields of :class:`~flotilla.engine.layout.EngineParams` the vehicle stage's plant
+    reads (:func:`plant_stage`; same names): a narrow tuple for :func:`thrusters`, a called
+    function, which receives every field of its tuples as arguments (Numba flattens them:
+    about 37 arrays in ep). The inlined stages could take ep and ws instead: that measured
+    the same (0.891 s against 0.887 s for a paper run), and the command's narrow tuples were
+    dropped for it; with the stages called, ep and ws had cost 1.08 s against 0.96 s."""
 
     mass: np.ndarray
     inv_mass: np.ndarray
@@ -284,39 +263,6 @@ class PlantParams(NamedTuple):
     windup_gain: float
     windup_threshold: float
     windup_chen: bool
-
-
-class ControlWork(NamedTuple):
-    """The buffers of :class:`Work` the vehicle stage's command uses (:func:`control_stage`;
-    same names, the same arrays): a narrow tuple (see :class:`ControlParams`)."""
-
-    vs: np.ndarray
-    dv: np.ndarray
-    kk: np.ndarray
-    cos: np.ndarray
-    sin: np.ndarray
-    e: np.ndarray
-    z: np.ndarray
-    h_inv: np.ndarray
-    nu_c: np.ndarray
-    e2: np.ndarray
-    acc: np.ndarray
-    f_hat: np.ndarray
-    gu: np.ndarray
-    gv: np.ndarray
-    gr: np.ndarray
-    gvr: np.ndarray
-    phi: np.ndarray
-    dots: np.ndarray
-    g: np.ndarray
-    noise: np.ndarray
-    pose_m: np.ndarray
-    nu_m: np.ndarray
-    cos_m: np.ndarray
-    sin_m: np.ndarray
-    e_raw: np.ndarray
-    e_m: np.ndarray
-    nu_cz: np.ndarray
 
 
 class PlantWork(NamedTuple):
@@ -340,29 +286,12 @@ class PlantWork(NamedTuple):
 
 
 @jit_stage
-def control_params(ep):
-    """The :class:`ControlParams` of ep (no copy)."""
-    return ControlParams(ep.centres, ep.axis_u, ep.axis_v, ep.axis_r, ep.k1, ep.kc1, ep.kr,
-                         ep.k2, ep.kc2, ep.lev_ka, ep.lev_kb, ep.lam, ep.rbf_width, ep.separable,
-                         ep.use_sensors, ep.use_windup)
-
-
-@jit_stage
 def plant_params(ep):
     """The :class:`PlantParams` of ep (no copy)."""
     return PlantParams(ep.mass, ep.inv_mass, ep.damp_lin, ep.damp_quad, ep.max_force,
                        ep.max_rate, ep.kr, ep.k3, ep.kc3_lx, ep.c_lx, ep.use_sensors,
                        ep.use_windup, ep.use_limits, ep.use_lag, ep.use_current, ep.thrust_tau,
                        ep.windup_gain, ep.windup_threshold, ep.windup_chen)
-
-
-@jit_stage
-def control_work(ws):
-    """The :class:`ControlWork` of ws (the same arrays)."""
-    return ControlWork(ws.vs, ws.dv, ws.kk, ws.cos, ws.sin, ws.e, ws.z, ws.h_inv, ws.nu_c,
-                       ws.e2, ws.acc, ws.f_hat, ws.gu, ws.gv, ws.gr, ws.gvr, ws.phi, ws.dots,
-                       ws.g, ws.noise, ws.pose_m, ws.nu_m, ws.cos_m, ws.sin_m, ws.e_raw,
-                       ws.e_m, ws.nu_cz)
 
 
 @jit_stage
@@ -443,8 +372,8 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     sees the true pose and velocity, or with [sensors] the measured ones (ws.noise, held over
     the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
     applied force; ws.e (the true error) feeds the performance indexes. Inlined, as are
-    :func:`control_stage` and :func:`plant_stage` (:class:`ControlParams`)."""
-    control_stage(s, t, m, m_dot, y, weights, wc, control_params(ep), control_work(ws))
+    :func:`control_stage` and :func:`plant_stage`."""
+    control_stage(s, t, m, m_dot, y, weights, wc, ep, ws)
     if ep.use_safety:  # the least change of the command that keeps the barriers
         safety_stage(t, y, ep, ws)
     plant_stage(s, t, y, plant_params(ep), plant_work(ws))
@@ -452,8 +381,8 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
 
 @jit_stage
 def control_stage(s, t, m, m_dot, y, weights, wc, sp, sw):
-    """The command of the vehicle stage into sw.acc = M^-1 mu (sp: :class:`ControlParams`, sw:
-    :class:`ControlWork`; inlined into the step: 0.94 -> 0.89 s): tracking error (eq. 18), the
+    """The command of the vehicle stage into sw.acc = M^-1 mu (sp: the EngineParams, sw: the
+    Work; inlined into the step: 0.94 -> 0.89 s): tracking error (eq. 18), the
     sensors' view, funnel transform (eqs. 22, 48), virtual control (eq. 49), Levant
     differentiator (eq. 51), features (eq. 7), network output (eq. 54), control law (eq. 50)."""
     pose = y[POSE:POSE + 3]
@@ -689,5 +618,5 @@ def rhs(t, x, ep):
 
 
 __all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "obstacles_at", "vehicle_stage",
-           "ControlParams", "PlantParams", "ControlWork", "PlantWork", "control_stage", "plant_stage", "safety_stage",
+           "PlantParams", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

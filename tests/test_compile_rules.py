@@ -130,9 +130,9 @@ def test_no_function_without_reference_counting_has_an_array_in_its_return_type(
         if _inlined(d) or d.targetoptions.get("_nrt", True):
             continue
         for sig in _signatures(d):
-            cres = d.overloads.get(sig) or d.overloads.get(d.compile(sig) and sig)
-            if cres is None:
-                continue
+            if sig not in d.overloads:
+                d.compile(sig)  # from the cache: its return type
+            cres = d.overloads[sig]
             checked += 1
             if _holds_array(cres.signature.return_type):
                 wrong.append((name, str(cres.signature.return_type)))

@@ -168,12 +168,12 @@ def slots_at(t, ep, ws):
                 ep.change_blend, ep.change_offsets, ws.slot_q, ws.slot_p, ws.slot_a)
 
 
-@jit_inner
+@jit_stage
 def stage_inputs(t, ep, ws):
     """What moves with time for the VSPs' stage at t: the moving obstacles into ws.obstacles
-    (and their velocities) and the slots into ws.slot_q, slot_p, slot_a. Called, and only
-    when something moves or the slots are general (a call passes every array of ep and ws:
-    Numba flattens tuples into arguments)."""
+    (and their velocities) and the slots into ws.slot_q, slot_p, slot_a; nothing when
+    nothing moves and the slots are the paper's. Inlined: its branches cost nothing, and the
+    called functions (which receive every array of ep and ws as arguments) run only when on."""
     if ep.use_moving:
         obstacles_at(t, ep, ws)
     if ep.general_slots:
@@ -184,7 +184,8 @@ def stage_inputs(t, ep, ws):
 def vsp_stage(s, t, ep, ws):
     """Derivative dv[s] of the VSP block at stage values vs[s] and time t (eqs. 42-47), with
     the obstacles of ws.obstacles (ep's copy, or the moving ones at t) and the slots at t
-    (:func:`stage_inputs`, which the caller runs first when they move)."""
+    (:func:`stage_inputs`)."""
+    stage_inputs(t, ep, ws)
     v = ws.vs[s]
     d = ws.dv[s]
     vsp_input(t, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], ep.slot_offset, ep.ref_position,
@@ -477,12 +478,10 @@ def evaluate(t, x, ep, ws):
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     v = ws.vs[first]
     load_vsps(s, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI])
-    if ep.use_moving or ep.general_slots:  # a call passes every array of ep and ws
-        stage_inputs(t, ep, ws)
     vsp_stage(first, t, ep, ws)
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-    if ep.use_sensors or ep.use_variation:  # a call passes every array of ep and ws
+    if ep.use_sensors or ep.use_variation:
         held_inputs(t, s, ep, ws)
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
@@ -490,7 +489,9 @@ def evaluate(t, x, ep, ws):
 @jit_inner
 def held_inputs(t, s, ep, ws):
     """What is held over the step from t: the sensors' noise sample (white + the state's bias;
-    vehicles.sensors) and the current over ground (the state's variation; ocean.current)."""
+    vehicles.sensors) and the current over ground (the state's variation; ocean.current).
+    Called, and only with one of them (:func:`step_end`, :func:`evaluate`): inlined, with
+    :func:`step_discrete`, a cold compile measured 62.7-64.6 s against 62.1 s called."""
     if ep.use_sensors:
         measurement_noise(t, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
                           ws.noise)
@@ -503,7 +504,8 @@ def held_inputs(t, s, ep, ws):
 @jit_inner
 def step_discrete(t, t_new, s_new, ep):
     """The discrete states from t to t_new in s_new (which holds them at t): the sensors'
-    bias and the current's variation, stepped exactly when a new sample begins."""
+    bias and the current's variation, stepped exactly when a new sample begins. Called, and
+    only with one of them."""
     if ep.use_bias:
         step_bias(t, t_new, ep.sensor_rate, ep.sensor_seed, ep.bias_std, ep.bias_decay,
                   s_new.sensor_bias)
@@ -523,10 +525,7 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     s_new = unpack(x_new, n, n_p)
     for s in range(1, 4):
         rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
-        ts = t + RK4_NODES[s] * h
-        if ep.use_moving or ep.general_slots:
-            stage_inputs(ts, ep, ws)
-        vsp_stage(s, ts, ep, ws)
+        vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
     rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
     v = ws.vs[0]
     store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
@@ -558,11 +557,9 @@ def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
             s_new.sensor_bias[i, a] = s_old.sensor_bias[i, a]
     for a in range(2):
         s_new.current_offset[a] = s_old.current_offset[a]
-    if ep.use_bias or ep.use_variation:  # a call passes every array of ep and ws
+    if ep.use_bias or ep.use_variation:
         step_discrete(t, t_new, s_new, ep)
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
-    if ep.use_moving or ep.general_slots:
-        stage_inputs(t_new, ep, ws)
     vsp_stage(first, t_new, ep, ws)
     if ep.use_sensors or ep.use_variation:
         held_inputs(t_new, s_new, ep, ws)

@@ -251,3 +251,24 @@ def test_repeated_runs_leave_no_allocation_behind():
     (live1, mi1, total1), (live2, mi2, total2), (live3, mi3, total3) = counts
     assert total3 > total2 > total1  # the runs did allocate (the counters are on)
     assert live3 == live2 and mi3 == mi2, counts  # and the second and third left nothing
+
+
+def test_every_scenario_types_the_engine_entry_alike(paper):
+    """One compiled signature of the engine for every scenario: Numba types a read-only array
+    apart from a writable one, so a single read-only parameter (a broadcast view: one agent,
+    a radius given per agent) would compile the whole engine again (a minute). The types of
+    run_chunk's parameter argument are compared, with nothing compiled."""
+    from numba import typeof
+
+    from flotilla.engine.layout import prepare
+
+    one = flotilla.parse_scenario(
+        '[formation]\noffsets = [[30.0, 0.0]]\n[initial]\npose = [[200.0, 140.0, 0.0]]\n')
+    two = paper.with_value("vehicle.radius", [0.5 + 0.1 * i for i in range(paper.n_agents)])
+    kinds = {}
+    for name, sc in [("paper", paper), ("one agent", one), ("radius per agent", two)]:
+        ep = prepare(sc.params()[0])
+        assert all(v.flags.writeable and v.flags.c_contiguous for v in ep
+                   if hasattr(v, "flags")), name
+        kinds[name] = typeof(ep)
+    assert len(set(kinds.values())) == 1, kinds

@@ -6,25 +6,48 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import xarray as xr
 
 from .errors import FailureEvent, SimulationFailure
 from .files import atomic_write
 from .scenario import Scenario
 
-class Result:
-    """One run: ``dataset`` (xarray), ``metrics`` (dict as in metrics.json), ``failure``."""
+if TYPE_CHECKING:  # xarray is imported where a Dataset is made (0.5 s): not for a metrics run
+    import xarray as xr
 
-    def __init__(self, dataset: xr.Dataset, metrics: dict, failure: FailureEvent | None):
-        self.dataset = dataset
+class Result:
+    """One run: ``dataset`` (xarray), ``metrics`` (dict as in metrics.json), ``failure``.
+
+    ``dataset`` may be given as ``None`` with ``read``, a function that returns it: then it
+    is read on first use (a streamed run's ``result.nc``: a caller that needs only the
+    metrics, ``flotilla run`` say, never imports xarray)."""
+
+    def __init__(self, dataset: xr.Dataset | None, metrics: dict,
+                 failure: FailureEvent | None, read: Callable[[], xr.Dataset] | None = None):
+        if dataset is None and read is None:
+            raise TypeError("Result: give a dataset or a function that reads it")
+        self._dataset = dataset
+        self._read = read
         self.metrics = metrics
         self.failure = failure
 
+    @property
+    def dataset(self) -> xr.Dataset:
+        if self._dataset is None:
+            self._dataset = self._read()
+        return self._dataset
+
+    @dataset.setter
+    def dataset(self, value: xr.Dataset) -> None:
+        self._dataset = value
+
     def close(self) -> None:
-        """Close the file a lazily read dataset keeps open (a no-op for one in memory)."""
-        self.dataset.close()
+        """Close the file a lazily read dataset keeps open (a no-op for one in memory or one
+        not read yet)."""
+        if self._dataset is not None:
+            self._dataset.close()
 
     def __enter__(self) -> "Result":
         return self
@@ -182,8 +205,10 @@ def variable_attrs(name: str) -> dict:
     return {"units": units, "long_name": long_name, "description": desc}
 
 
-def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Dataset:
-    """Labelled xarray Dataset of the saved samples (the CF layout of RESULT_FORMAT)."""
+def layout(rec, scenario: Scenario, metrics: dict, version: str) -> tuple[dict, dict, dict]:
+    """(data variables, coordinates, global attributes) of a result, as plain dicts
+    ``name -> (dims, values, attrs)``: the one statement of the layout, which
+    :func:`to_dataset` makes a Dataset of and :func:`write_file` writes directly."""
     data = {name: (("time",) + spec[0], record_values(rec, name), variable_attrs(name))
             for name, spec in VARIABLES.items()}
     failure = metrics["failure"]
@@ -199,7 +224,15 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
         "history": f"written by flotilla {version}",
         "result_format": RESULT_FORMAT,
     }
-    return xr.Dataset(data, coords=coordinates(rec.time, scenario.n_agents), attrs=attrs)
+    return data, coordinates(rec.time, scenario.n_agents), attrs
+
+
+def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Dataset:
+    """Labelled xarray Dataset of the saved samples (the CF layout of RESULT_FORMAT)."""
+    import xarray as xr
+
+    data, coords, attrs = layout(rec, scenario, metrics, version)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
 #: The component dimensions and their labels. In memory (and from ``flotilla.load``) they
@@ -209,16 +242,50 @@ def to_dataset(rec, scenario: Scenario, metrics: dict, version: str) -> xr.Datas
 LABELS = {"xy": ["x", "y"], "uv": ["u", "v"]}
 
 
+def flag_coordinates(coords: dict) -> dict:
+    """The string component coordinates of ``coords`` (``name -> (dims, values, attrs)``) as
+    CF flag coordinates: int32 codes 0, 1 with ``flag_values`` and ``flag_meanings``."""
+    out = {}
+    for dim, labels in LABELS.items():
+        if dim in coords:
+            codes = np.arange(len(labels), dtype=np.int32)
+            out[dim] = (dim, codes, {"long_name": coords[dim][2].get("long_name", dim),
+                                     "flag_values": codes, "flag_meanings": " ".join(labels)})
+    return out
+
+
 def for_file(ds: xr.Dataset) -> xr.Dataset:
     """``ds`` with the string component coordinates written as CF flag coordinates."""
-    coords = {}
-    for dim, labels in LABELS.items():
-        if dim in ds.coords:
-            codes = np.arange(len(labels), dtype=np.int32)
-            coords[dim] = (dim, codes, {"long_name": ds[dim].attrs.get("long_name", dim),
-                                        "flag_values": codes,
-                                        "flag_meanings": " ".join(labels)})
+    coords = flag_coordinates({dim: (dim, None, dict(ds[dim].attrs)) for dim in LABELS
+                               if dim in ds.coords})
     return ds.assign_coords(coords) if coords else ds
+
+
+def write_file(path, rec, scenario: Scenario, metrics: dict, version: str,
+               chunk: int) -> None:
+    """Write the samples of ``rec`` as a new ``result.nc`` at ``path`` with netCDF4 alone:
+    the file :func:`to_dataset` + :func:`for_file` + ``to_netcdf(encoding=encoding(ds))``
+    would write (the same dimensions, variables in the same order, attributes, fill values;
+    tests/test_result_file.py compares the two), with ``time`` unlimited and the variables
+    chunked by ``chunk`` samples along it, so more samples can be appended."""
+    import netCDF4
+
+    data, coords, attrs = layout(rec, scenario, metrics, version)
+    coords.update(flag_coordinates(coords))
+    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+        for dim, (_, values, _) in coords.items():
+            nc.createDimension(dim, None if dim == "time" else len(values))
+        for name, (dims, values, var_attrs) in {**data, **coords}.items():
+            values = np.asarray(values)
+            dims = (dims,) if isinstance(dims, str) else dims
+            fill = values.dtype.kind == "f" and name not in coords  # encoding(): CF 2.5.1
+            chunks = (chunk,) + values.shape[1:] if dims[0] == "time" else None
+            var = nc.createVariable(name, values.dtype, dims, fill_value=np.nan if fill
+                                    else None, chunksizes=chunks,
+                                    contiguous=chunks is None)
+            var.setncatts(var_attrs)
+            var[:] = values
+        nc.setncatts(attrs)
 
 
 def from_file(ds: xr.Dataset) -> xr.Dataset:
@@ -239,6 +306,8 @@ def stacked(ds: xr.Dataset, name: str) -> xr.DataArray:
     """One of the three-component variables of formats 1-2 (``pose``, ``velocity``,
     ``tracking_error``, ... : the keys of COMBINED) from its two parts, with an ``axis``
     dimension ["x", "y", "psi"] last, as those formats stored it."""
+    import xarray as xr
+
     two, one = (ds[part] for part in COMBINED[name])
     two = two.rename({two.dims[-1]: "axis"}).assign_coords(axis=["x", "y"])
     one = one.expand_dims({"axis": ["psi"]}, axis=one.ndim)
@@ -296,7 +365,8 @@ def scenario_attrs(scenario: Scenario) -> dict:
     }
 
 
-__all__ = ["Result", "RESULT_FORMAT", "COMBINED", "LABELS", "for_file", "from_file", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
+__all__ = ["Result", "RESULT_FORMAT", "COMBINED", "LABELS", "for_file", "from_file", "flag_coordinates",
+           "layout", "write_file", "VARIABLES", "INTEGRAL_COLUMNS", "check_format",
            "coordinates", "encoding", "record_values", "stacked", "to_dataset", "upgrade",
            "scenario_attrs", "obstacle_centres"]
 

@@ -7,15 +7,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Callable
-
-import xarray as xr
+from typing import TYPE_CHECKING, Callable
 
 from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_format, from_file,
                       scenario_attrs, to_dataset, upgrade)
 from .engine.loop import initial_state, integrate
 from .faults import describe
 from .scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 
 #: A streamed run's result up to this size is read into memory at the end (and the file
@@ -41,9 +42,10 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
     goes and checkpoints written every ``simulation.checkpoint_interval`` seconds
     (:mod:`flotilla.stream`), so memory does not grow with the duration and a killed run
     loses at most the last flush; at the end ``result.nc`` and ``metrics.json`` are written
-    there, and the result's dataset is read from that file (lazily, with the file kept open
-    until ``Result.close()``, when it is larger than EAGER_BYTES = 256 MiB). :func:`resume` continues an
-    unfinished folder.
+    there, and the result's dataset is read from that file when ``result.dataset`` is first
+    used (into memory up to EAGER_BYTES = 256 MiB; a larger file is read lazily and kept open
+    until ``Result.close()``): a caller that needs only ``result.metrics`` never imports
+    xarray. :func:`resume` continues an unfinished folder.
     """
     from . import __version__
 
@@ -160,13 +162,20 @@ def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, s
                      resume=snap)
     metrics = _metrics(raw, scenario, p, faults, folder.header["flotilla_version"], compile_s)
     folder.finish(metrics, scenario)
-    path = folder.out / "result.nc"
+    return Result(None, metrics, raw.failure, read=lambda: _read_streamed(folder.out))
+
+
+def _read_streamed(out: Path) -> xr.Dataset:
+    """The dataset of a streamed run's ``result.nc``: read into memory (and the file closed)
+    up to EAGER_BYTES, else opened lazily."""
+    import xarray as xr
+
+    path = out / "result.nc"
     ds = xr.open_dataset(path, engine="netcdf4", decode_times=False)
     if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
         with ds:
             ds = ds.load()
-    ds = from_file(ds)
-    return Result(ds, metrics, raw.failure)
+    return from_file(ds)
 
 
 def _warn_if_unfinished(folder: Path) -> None:
@@ -215,6 +224,8 @@ def load(path: str | Path) -> xr.Dataset:
                                      f"{', '.join(subs[1:])})") if subs else
                               "no result.nc here (expected the folder of a flotilla run)")
         path = path / "result.nc"
+    import xarray as xr
+
     with xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         check_format(ds.attrs, path)
         return upgrade(from_file(ds.load()))

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import VARIABLES, encoding, for_file, record_values, to_dataset
+from .dataset import VARIABLES, record_values, to_dataset, write_file
 from .engine.layout import Monitor, Record
 from .engine.loop import Snapshot
 from .errors import CheckpointError, IncompleteRunWarning, ResultError
@@ -431,8 +431,10 @@ def read_parts(out: Path, axis: int = 0) -> tuple[Record | None, list[str]]:
 
 def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
     """Write the parts of ``out`` into one NetCDF4 file at ``path``, one part at a time (the
-    first through xarray, which sets the variables' attributes; the rest appended along the
-    unlimited ``time`` dimension), so memory holds one part at most."""
+    first with the variables and their attributes, :func:`~flotilla.dataset.write_file`; the
+    rest appended along the unlimited ``time`` dimension), so memory holds one part at most.
+    netCDF4 alone writes it: no xarray (whose import costs 0.5 s) in a run that needs only
+    the file."""
     import netCDF4
 
     parts = part_files(out)
@@ -441,7 +443,6 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
         with np.load(part) as z:
             total += z["time"].shape[0]
     first = _read_part(parts[0])
-    ds = for_file(to_dataset(first, scenario, metrics, metrics["flotilla_version"]))
     # Chunks of up to CHUNK_SAMPLES samples along time: the library's default for an
     # unlimited dimension makes small chunks, whose index costs more than the data in a
     # short run.
@@ -449,11 +450,7 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
     most = max(1, min(CHUNK_SAMPLES, CHUNK_BYTES // per_sample))
     pieces = max(1, -(-total // most))
     chunk = max(1, -(-total // pieces))  # equal chunks: the last one is not mostly empty
-    enc = encoding(ds)
-    enc.update({name: {"chunksizes": (chunk,) + ds[name].shape[1:]} for name in ds.data_vars})
-    enc["time"] = {"chunksizes": (chunk,), "_FillValue": None}
-    ds.to_netcdf(path, engine="netcdf4", format="NETCDF4", unlimited_dims=["time"],
-                 encoding=enc)
+    write_file(path, first, scenario, metrics, metrics["flotilla_version"], chunk)
     j = first.time.size
     with netCDF4.Dataset(path, "a") as nc:
         # HDF5 keeps written chunks in a cache of 64 MiB per variable by default, so a long

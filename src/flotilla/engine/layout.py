@@ -403,8 +403,13 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
     mass = agents(p.mass)
     with np.errstate(divide="ignore", over="ignore"):  # a zero or tiny mass gives inf (diverges)
         inv_mass = f64(1.0 / mass)
-    return EngineParams(*_paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar,
-                                       cell_min, n), *_world_fields(p, f64))
+    ep = EngineParams(*_paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar,
+                                     cell_min, n), *_world_fields(p, f64))
+    # Numba types a read-only array apart from a writable one (``readonly array``), so one
+    # read-only field (a broadcast view: one agent, or a radius given per agent) would
+    # compile the whole engine again for that run (a minute): every array is made writable.
+    return EngineParams(*[np.require(v, requirements="W") if isinstance(v, np.ndarray)
+                          and not v.flags.writeable else v for v in ep])
 
 
 def _paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar, cell_min, n):

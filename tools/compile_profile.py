@@ -1,0 +1,64 @@
+"""Where a cold compile of the paper run spends its time: per compiled function of the
+package, Numba's pipeline stages (typing, lowering, LLVM) from each overload's metadata, and
+the sum.
+
+    NUMBA_CACHE_DIR=$(mktemp -d) PYTHONPATH=src python tools/compile_profile.py [--top 25]
+
+Run it with an empty cache directory (the line above): a function loaded from the cache has
+no compile times. Each function's "total" includes its own LLVM work on everything linked
+into it (Numba links every callee's module into its caller and optimises the whole again).
+"""
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+
+import numba
+from numba.core.registry import CPUDispatcher
+
+
+def dispatchers():
+    """Every compiled function of the loaded flotilla modules: (qualified name, dispatcher)."""
+    seen = set()
+    for name, mod in list(sys.modules.items()):
+        if not name.startswith("flotilla") or mod is None:
+            continue
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and id(obj) not in seen:
+                seen.add(id(obj))
+                yield f"{obj.py_func.__module__}.{obj.py_func.__name__}", obj
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--top", type=int, default=25)
+    args = ap.parse_args()
+    t0, c0 = time.perf_counter(), time.process_time()
+    import flotilla
+
+    s = flotilla.load_scenario("paper").with_value("simulation.duration", 0.2)
+    flotilla.simulate(s)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rows, stages = [], defaultdict(float)
+    for name, d in dispatchers():
+        for sig, cres in d.overloads.items():
+            times = cres.metadata.get("pipeline_times", {}).get("nopython", {}) if \
+                cres.metadata else {}
+            total = sum(v.init + v.run + v.finalize for v in times.values())
+            for k, v in times.items():
+                stages[k.split("_", 1)[1] if "_" in k else k] += v.init + v.run + v.finalize
+            rows.append((total, name, len(times)))
+    rows.sort(reverse=True)
+    print(f"paper run of 0.2 s from an empty cache: {wall:.1f} s wall, {cpu:.1f} s CPU; "
+          f"{len(rows)} compiled overloads, pipeline sum {sum(r[0] for r in rows):.1f} s")
+    for total, name, _ in rows[:args.top]:
+        print(f"  {total:7.2f} s  {name}")
+    print("by pipeline stage (sum over all overloads):")
+    for k, v in sorted(stages.items(), key=lambda kv: -kv[1])[:8]:
+        print(f"  {v:7.2f} s  {k}")
+    print(f"numba {numba.__version__}")
+
+
+if __name__ == "__main__":
+    main()

@@ -46,15 +46,22 @@ def main():
             times = cres.metadata.get("pipeline_times", {}).get("nopython", {}) if \
                 cres.metadata else {}
             total = sum(v.init + v.run + v.finalize for v in times.values())
+            lowering = sum(v.init + v.run + v.finalize for k, v in times.items()
+                           if k.endswith("native_lowering"))
             for k, v in times.items():
                 stages[k.split("_", 1)[1] if "_" in k else k] += v.init + v.run + v.finalize
-            rows.append((total, name, len(times)))
+            rows.append((lowering, total, name))
     rows.sort(reverse=True)
     print(f"paper run of 0.2 s from an empty cache: {wall:.1f} s wall, {cpu:.1f} s CPU; "
-          f"{len(rows)} compiled overloads, pipeline sum {sum(r[0] for r in rows):.1f} s")
-    for total, name, _ in rows[:args.top]:
-        print(f"  {total:7.2f} s  {name}")
-    print("by pipeline stage (sum over all overloads):")
+          f"{len(rows)} compiled overloads")
+    print("  lowering   total  function  (lowering: its own lowering and the LLVM optimisation "
+          "of its module with every callee linked in; total: also the compiling of its "
+          "callees, which happens while it is typed)")
+    for lowering, total, name in rows[:args.top]:
+        print(f"  {lowering:7.2f} s {total:7.2f} s  {name}")
+    print(f"  {sum(r[0] for r in rows):7.2f} s           all lowering")
+    print("by pipeline stage (sum over all overloads; typing counts the callees it compiles "
+          "again):")
     for k, v in sorted(stages.items(), key=lambda kv: -kv[1])[:8]:
         print(f"  {v:7.2f} s  {k}")
     print(f"numba {numba.__version__}")

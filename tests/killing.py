@@ -18,13 +18,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def child_env() -> dict:
-    """The environment of a child `flotilla` process: it imports the flotilla this process
-    imported (the source tree, or the installed package in CI), so that the scenario's path
-    recorded in result.nc is the same in both."""
+def child_env(**extra: str) -> dict:
+    """The environment of a child `flotilla` process (with ``extra`` variables): it imports
+    the flotilla this process imported (the source tree, or the installed package in CI), so
+    that the scenario's path recorded in result.nc is the same in both, and so that it uses
+    the same compiled code in Numba's cache (a child that imported the other copy would
+    compile the whole engine again: a minute or more per copy). Every test that starts a
+    flotilla process takes its environment from here."""
     import flotilla
 
-    env = dict(os.environ)
+    env = dict(os.environ, **extra)
     src = Path(flotilla.__file__).resolve().parent.parent
     if src == (ROOT / "src").resolve():
         env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")

@@ -23,7 +23,6 @@ from flotilla.scenario import MAX_AGENTS, MAX_FILE_BYTES
 CORPUS_DIR = Path(__file__).parent / "data" / "bad"
 CORPUS = sorted(CORPUS_DIR.glob("*.toml"))
 EXIT_INPUT = 2
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def expected(path: Path) -> str:
@@ -179,7 +178,9 @@ def _without_file_mode_override():
 
 
 def _env():
-    return dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    from killing import child_env
+
+    return child_env()
 
 
 def test_unreadable_file(tmp_path, capsys):

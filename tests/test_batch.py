@@ -9,7 +9,6 @@ every saved sample and every metric but the wall time.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -24,7 +23,6 @@ from flotilla.cli import main
 from flotilla.dataset import stacked
 from flotilla.errors import ArgumentError, ScenarioError
 
-SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
 
 #: m(t) = 4 exp(-5 t) + 0.05 starts wide enough for any heading error (< pi < m(0) = 4.05)
 #: and closes within a second, so the AUV, at rest while its VSP moves, leaves it.
@@ -195,8 +193,9 @@ THREADS_SCRIPT = textwrap.dedent("""
 
 
 def test_one_and_two_threads_give_identical_batches():
-    env = dict(os.environ, NUMBA_NUM_THREADS="2",
-               PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    from killing import child_env
+
+    env = child_env(NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", THREADS_SCRIPT], capture_output=True, text=True,
                           env=env, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]

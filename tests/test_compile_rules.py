@@ -272,3 +272,19 @@ def test_every_scenario_types_the_engine_entry_alike(paper):
                    if hasattr(v, "flags")), name
         kinds[name] = typeof(ep)
     assert len(set(kinds.values())) == 1, kinds
+
+
+def test_child_processes_of_the_tests_import_the_same_flotilla():
+    """A test's child process that imported another copy of flotilla (the source tree while
+    the tests run the installed package, as in CI) would compile the whole engine again into
+    that copy's cache (a minute or more): every environment of a child comes from
+    tests/killing.py's child_env, which points at the copy this process imported."""
+    import re
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    offenders = [f"{p.name}:{i}" for p in sorted(here.glob("*.py")) if p.name != "killing.py"
+                 for i, line in enumerate(p.read_text().splitlines(), 1)
+                 if re.search(r"PYTHONPATH[\"']?\]?\s*=|\"src\"\)|/ \"src\"", line)
+                 and "test_child_processes" not in line]
+    assert offenders == [], offenders

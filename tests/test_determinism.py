@@ -2,7 +2,6 @@
 1 or 2 Numba threads (docs/reliability.md says what may change across Numba/NumPy versions)."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,8 @@ import numpy as np
 import flotilla
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+from killing import child_env  # noqa: E402
 
 
 def assert_same_data(a, b):
@@ -40,7 +41,7 @@ def test_one_and_two_threads_give_bit_identical_results(tmp_path):
     loop, so only a batch can show a thread-count dependence): 1 and 2 threads give the same
     data, and the batch really used that many threads."""
     for threads in ("1", "2"):
-        env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), NUMBA_NUM_THREADS=threads)
+        env = child_env(NUMBA_NUM_THREADS=threads)
         proc = subprocess.run([sys.executable, "-m", "flotilla.cli", "run", "paper",
                                "--seeds", "0:4", "--duration", "1", "--out",
                                str(tmp_path / threads), "--quiet"],

@@ -8,7 +8,6 @@ within 1.2 x the 2,000 s run's resident memory.
 """
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +19,9 @@ import flotilla
 from flotilla.dataset import stacked
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+from killing import child_env  # noqa: E402
+
 CHILD = """
 import resource, sys
 from flotilla.cli import main
@@ -34,7 +36,7 @@ def _run(scenario, out):
     path.write_text(scenario.to_toml())
     proc = subprocess.run([sys.executable, "-c", CHILD, "run", str(path), "--out", str(out),
                            "--quiet"], capture_output=True, text=True, timeout=3600,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
+                          env=child_env())
     assert proc.returncode == 0, proc.stderr
     rss = int(proc.stdout.split("peak_rss_kib")[1].split()[0]) * 1024
     return json.loads((out / "metrics.json").read_text()), rss

@@ -18,7 +18,6 @@ from flotilla import cli
 from flotilla.cli import main
 from flotilla.interrupts import StopRequest
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
 # -- stop requests ------------------------------------------------------------------------
@@ -85,7 +84,9 @@ def test_paper_interrupted_keeps_the_method_it_was_in_and_skips_the_rest(tmp_pat
 
 
 def _child_env():
-    return dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    from killing import child_env
+
+    return child_env()
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],

@@ -136,9 +136,6 @@ def test_import_flotilla_imports_no_study_dependency():
 
 
 def _env():
-    import os
+    from killing import child_env
 
-    env = dict(os.environ)
-    src = Path(flotilla.__file__).parent.parent
-    env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    return child_env()

@@ -268,8 +268,10 @@ def test_every_scenario_types_the_engine_entry_alike(paper):
     kinds = {}
     for name, sc in [("paper", paper), ("one agent", one), ("radius per agent", two)]:
         ep = prepare(sc.params()[0])
-        assert all(v.flags.writeable and v.flags.c_contiguous for v in ep
-                   if hasattr(v, "flags")), name
+        arrays = [v for f in ep for v in (f if isinstance(f, tuple) else (f,))
+                  if hasattr(v, "flags")]  # the path table's arrays too
+        assert len(arrays) > 30 and all(v.flags.writeable and v.flags.c_contiguous
+                                        for v in arrays), name
         kinds[name] = typeof(ep)
     assert len(set(kinds.values())) == 1, kinds
 
@@ -277,14 +279,17 @@ def test_every_scenario_types_the_engine_entry_alike(paper):
 def test_child_processes_of_the_tests_import_the_same_flotilla():
     """A test's child process that imported another copy of flotilla (the source tree while
     the tests run the installed package, as in CI) would compile the whole engine again into
-    that copy's cache (a minute or more): every environment of a child comes from
-    tests/killing.py's child_env, which points at the copy this process imported."""
+    that copy's cache (a minute or more). An environment that sets PYTHONPATH comes from
+    tests/killing.py's child_env, which points at the copy this process imported; no test
+    names the source tree itself (a child given no environment inherits this process's,
+    which imports the same copy)."""
     import re
     from pathlib import Path
 
     here = Path(__file__).resolve().parent
     offenders = [f"{p.name}:{i}" for p in sorted(here.glob("*.py")) if p.name != "killing.py"
                  for i, line in enumerate(p.read_text().splitlines(), 1)
-                 if re.search(r"PYTHONPATH[\"']?\]?\s*=|\"src\"\)|/ \"src\"", line)
+                 if re.search(r"PYTHONPATH[\"']?\]?\s*[=:]\s*(str\(|SRC|os\.|ROOT|[\"'])"
+                              r"|[\"']src[\"']\)|/ [\"']src[\"']", line)
                  and "test_child_processes" not in line]
     assert offenders == [], offenders

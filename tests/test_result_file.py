@@ -41,6 +41,19 @@ def run(short_paper):
     return raw, short_paper
 
 
+@pytest.fixture(scope="module")
+def moving(short_paper):
+    """A scenario with moving obstacles (the attribute ``obstacle_motions``)."""
+    import copy
+
+    from flotilla.scenario import from_dict
+
+    d = copy.deepcopy(short_paper.given)
+    d["obstacle"] = [{"center": [280.0, 190.0], "radius": 10.0},
+                     {"center": [280.0, 110.0], "radius": 10.0, "velocity": [0.0, 0.5]}]
+    return from_dict(d, name="moving")
+
+
 def synthetic_record(n_save: int, n: int, seed: int = 0):
     """A Record of random samples with the engine's shapes (new_record's), NaNs and
     infinities among them: the writer's job is the layout and the bytes, not the physics."""
@@ -58,10 +71,18 @@ def synthetic_record(n_save: int, n: int, seed: int = 0):
 
 
 @pytest.mark.parametrize("chunk", [3, 201])
-def test_write_file_is_the_file_xarray_writes(run, tmp_path, chunk):
+@pytest.mark.parametrize("case", ["completed", "failed", "moving obstacles"])
+def test_write_file_is_the_file_xarray_writes(run, moving, tmp_path, chunk, case):
     result, scenario = run
+    metrics = dict(result.metrics)
+    if case == "failed":
+        metrics.update(status="failed", failure={"kind": "diverged", "agent": 3, "axis": None,
+                                                 "time": 1.25, "message": "état non fini"})
+    if case == "moving obstacles":
+        scenario = moving
     rec = synthetic_record(7, scenario.n_agents)
     version = result.metrics["flotilla_version"]
+    result = type(result)(result.dataset, metrics, None)
 
     ref = to_dataset(rec, scenario, result.metrics, version)
     enc = encoding(ref)
@@ -87,10 +108,34 @@ def test_a_streamed_run_matches_the_same_run_in_memory(run, tmp_path):
     result, scenario = run
     streamed = flotilla.simulate(scenario, out=tmp_path / "s")
     assert streamed._dataset is None  # read on first use
+    import pickle
+
     import xarray as xr
 
-    xr.testing.assert_identical(streamed.dataset.drop_attrs(), result.dataset.drop_attrs())
+    copy = pickle.loads(pickle.dumps(streamed))  # a result not read yet pickles (processes)
+    xr.testing.assert_identical(copy.dataset, result.dataset)
+
+    xr.testing.assert_identical(streamed.dataset, result.dataset)  # attributes too
     streamed.close()
+
+
+def test_a_result_whose_file_was_replaced_or_removed_is_not_read(run, tmp_path):
+    """The dataset of a streamed result is read on first use: from the file the run wrote,
+    or not at all (a resume or another run into the folder replaces the file)."""
+    import shutil
+
+    from flotilla.errors import ResultError
+
+    _, scenario = run
+    a = flotilla.simulate(scenario, out=tmp_path / "a")
+    b = flotilla.simulate(scenario, out=tmp_path / "b")
+    shutil.copy(tmp_path / "a" / "result.nc", tmp_path / "copy.nc")
+    (tmp_path / "copy.nc").replace(tmp_path / "a" / "result.nc")  # same bytes, another file
+    with pytest.raises(ResultError, match="replaced since the run wrote it"):
+        a.dataset
+    (tmp_path / "b" / "result.nc").unlink()
+    with pytest.raises(ResultError, match="removed since the run wrote it"):
+        b.dataset
 
 
 def test_flotilla_run_does_not_import_xarray(tmp_path):

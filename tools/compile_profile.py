@@ -52,6 +52,9 @@ def main():
                 stages[k.split("_", 1)[1] if "_" in k else k] += v.init + v.run + v.finalize
             rows.append((lowering, total, name))
     rows.sort(reverse=True)
+    if not any(r[1] for r in rows):
+        sys.exit("no compile times: the engine came from Numba's cache; run with an empty "
+                 "NUMBA_CACHE_DIR (see the docstring)")
     print(f"paper run of 0.2 s from an empty cache: {wall:.1f} s wall, {cpu:.1f} s CPU; "
           f"{len(rows)} compiled overloads")
     print("  lowering   total  function  (lowering: its own lowering and the LLVM optimisation "

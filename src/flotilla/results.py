@@ -6,6 +6,7 @@ writes ``metrics.json`` and ``result.nc`` (NetCDF4) atomically; :func:`load` rea
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -45,7 +46,9 @@ def simulate(scenario: Scenario | str | Path, method: str | None = None,
     there, and the result's dataset is read from that file when ``result.dataset`` is first
     used (into memory up to EAGER_BYTES = 256 MiB; a larger file is read lazily and kept open
     until ``Result.close()``): a caller that needs only ``result.metrics`` never imports
-    xarray. :func:`resume` continues an unfinished folder.
+    xarray. Reading it after the file was removed or replaced (a resume of the folder, another
+    run into it) raises :class:`~flotilla.errors.ResultError` instead of giving that file's
+    data. :func:`resume` continues an unfinished folder.
     """
     from . import __version__
 
@@ -162,15 +165,35 @@ def _streamed(folder, scenario, p, w, x0, progress, chunk_steps, faults, stop, s
                      resume=snap)
     metrics = _metrics(raw, scenario, p, faults, folder.header["flotilla_version"], compile_s)
     folder.finish(metrics, scenario)
-    return Result(None, metrics, raw.failure, read=lambda: _read_streamed(folder.out))
+    return Result(None, metrics, raw.failure,
+                  read=partial(_read_streamed, folder.out, _identity(folder.out / "result.nc")))
 
 
-def _read_streamed(out: Path) -> xr.Dataset:
-    """The dataset of a streamed run's ``result.nc``: read into memory (and the file closed)
-    up to EAGER_BYTES, else opened lazily."""
+def _identity(path: Path) -> tuple:
+    """What tells one file from its replacement: inode, size and modification time."""
+    st = path.stat()
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _read_streamed(out: Path, written: tuple) -> xr.Dataset:
+    """The dataset of a streamed run's ``result.nc`` (``written``: its :func:`_identity` when
+    the run wrote it): read into memory (and the file closed) up to EAGER_BYTES, else opened
+    lazily. A file removed or replaced since (a resume, a rerun with --force) is refused
+    rather than read as this run's."""
     import xarray as xr
 
+    from .errors import ResultError
+
     path = out / "result.nc"
+    try:
+        now = _identity(path)
+    except FileNotFoundError:
+        raise ResultError(path, "removed since the run wrote it: this result's dataset is "
+                          "read from its file on first use of result.dataset") from None
+    if now != written:
+        raise ResultError(path, "replaced since the run wrote it (a resume or another run "
+                          "into the folder?): flotilla.load(folder) reads the file as it is "
+                          "now") from None
     ds = xr.open_dataset(path, engine="netcdf4", decode_times=False)
     if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
         with ds:

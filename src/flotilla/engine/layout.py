@@ -405,11 +405,20 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
         inv_mass = f64(1.0 / mass)
     ep = EngineParams(*_paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar,
                                      cell_min, n), *_world_fields(p, f64))
-    # Numba types a read-only array apart from a writable one (``readonly array``), so one
-    # read-only field (a broadcast view: one agent, or a radius given per agent) would
-    # compile the whole engine again for that run (a minute): every array is made writable.
-    return EngineParams(*[np.require(v, requirements="W") if isinstance(v, np.ndarray)
-                          and not v.flags.writeable else v for v in ep])
+    return writable(ep)
+
+
+def writable(value):
+    """``value`` with every array in it (in nested tuples too) writable: Numba types a
+    read-only array apart from a writable one (``readonly array``), so one read-only field (a
+    broadcast view: one agent, or a radius given per agent) would compile the whole engine
+    again for that run (a minute)."""
+    if isinstance(value, np.ndarray):
+        return value if value.flags.writeable else np.require(value, requirements="W")
+    if isinstance(value, tuple):
+        items = [writable(v) for v in value]
+        return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
+    return value
 
 
 def _paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar, cell_min, n):
@@ -486,7 +495,7 @@ def _slot_fields(p, f64):
             float(p.safety_robust), bool(p.safety_prediction == 1))
 
 
-__all__ = ["State", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
+__all__ = ["State", "writable", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
            "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "COLLISION",
            "KIND_NAMES", "COLLISION_CAPACITY",

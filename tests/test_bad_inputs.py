@@ -19,6 +19,7 @@ import pytest
 import flotilla
 from flotilla.cli import main
 from flotilla.scenario import MAX_AGENTS, MAX_FILE_BYTES
+from killing import child_env
 
 CORPUS_DIR = Path(__file__).parent / "data" / "bad"
 CORPUS = sorted(CORPUS_DIR.glob("*.toml"))
@@ -177,12 +178,6 @@ def _without_file_mode_override():
             raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
 
 
-def _env():
-    from killing import child_env
-
-    return child_env()
-
-
 def test_unreadable_file(tmp_path, capsys):
     path = tmp_path / "secret.toml"
     path.write_text("[simulation]\nduration = 10.0\n")
@@ -195,7 +190,7 @@ def test_unreadable_file(tmp_path, capsys):
     out = tmp_path / "out"
     for argv in (["check", str(path)], ["run", str(path), "--out", str(out), "--quiet"]):
         proc = subprocess.run([sys.executable, "-m", "flotilla.cli"] + argv, capture_output=True,
-                              text=True, timeout=300, env=_env(),
+                              text=True, timeout=300, env=child_env(),
                               preexec_fn=_without_file_mode_override)
         assert (proc.returncode, proc.stdout, proc.stderr.splitlines()) == (EXIT_INPUT, "", [line])
     assert not out.exists()
@@ -207,7 +202,7 @@ def test_no_traceback_in_a_real_process(name, tmp_path):
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "flotilla.cli", "run", str(path), "--out",
                            str(out), "--quiet"], capture_output=True, text=True, timeout=300,
-                          env=_env())
+                          env=child_env())
     assert proc.returncode == EXIT_INPUT
     assert proc.stderr.splitlines() == [f"flotilla: invalid scenario: {path}: {expected(path)}"]
     assert "Traceback" not in proc.stderr and proc.stdout == ""

@@ -17,6 +17,7 @@ import flotilla
 from flotilla import cli
 from flotilla.cli import main
 from flotilla.interrupts import StopRequest
+from killing import child_env
 
 
 
@@ -83,12 +84,6 @@ def test_paper_interrupted_keeps_the_method_it_was_in_and_skips_the_rest(tmp_pat
     assert not (tmp_path / "CNL").exists() and not (tmp_path / "NNL").exists()
 
 
-def _child_env():
-    from killing import child_env
-
-    return child_env()
-
-
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
                          ids=["SIGINT", "SIGTERM"])
 def test_signal_during_the_progress_bar_leaves_a_loadable_partial_result(signum, code,
@@ -97,7 +92,7 @@ def test_signal_during_the_progress_bar_leaves_a_loadable_partial_result(signum,
     # 2000 s of the paper's scenario: long enough to be interrupted (minutes to finish).
     proc = subprocess.Popen([sys.executable, "-m", "flotilla.cli", "run", "paper", "--duration",
                              "2000", "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=_child_env())
+                            stderr=subprocess.PIPE, env=child_env())
     err = []
     reader = threading.Thread(target=lambda: err.extend(iter(lambda: proc.stderr.read(1), b"")))
     reader.start()

@@ -81,16 +81,15 @@ def test_write_file_is_the_file_xarray_writes(run, moving, tmp_path, chunk, case
     if case == "moving obstacles":
         scenario = moving
     rec = synthetic_record(7, scenario.n_agents)
-    version = result.metrics["flotilla_version"]
-    result = type(result)(result.dataset, metrics, None)
+    version = metrics["flotilla_version"]
 
-    ref = to_dataset(rec, scenario, result.metrics, version)
+    ref = to_dataset(rec, scenario, metrics, version)
     enc = encoding(ref)
     enc.update({name: {"chunksizes": (chunk,) + ref[name].shape[1:]} for name in ref.data_vars})
     enc["time"] = {"chunksizes": (chunk,), "_FillValue": None}
     for_file(ref).to_netcdf(tmp_path / "xarray.nc", engine="netcdf4", format="NETCDF4",
                             unlimited_dims=["time"], encoding=enc)
-    write_file(tmp_path / "direct.nc", rec, scenario, result.metrics, version, chunk)
+    write_file(tmp_path / "direct.nc", rec, scenario, metrics, version, chunk)
 
     want, got = describe(tmp_path / "xarray.nc"), describe(tmp_path / "direct.nc")
     assert got["format"] == want["format"]

@@ -16,6 +16,7 @@ import pytest
 import flotilla
 from flotilla.cli import main
 from flotilla.studies import StudyError, load_study, load_tune
+from killing import child_env
 
 DATA = Path(__file__).parent / "data" / "studies"
 BAD = sorted((DATA / "bad").glob("*.toml"))
@@ -131,11 +132,5 @@ def test_import_flotilla_imports_no_study_dependency():
     code = ("import sys, flotilla, flotilla.studies; print(json.dumps(sorted(m for m in "
             "sys.modules if m.split('.')[0] in ('dask', 'distributed', 'cmaes', 'xarray'))))")
     out = subprocess.run([sys.executable, "-c", "import json; " + code], capture_output=True,
-                         text=True, check=True, env=_env())
+                         text=True, check=True, env=child_env())
     assert json.loads(out.stdout) == []
-
-
-def _env():
-    from killing import child_env
-
-    return child_env()

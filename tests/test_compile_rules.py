@@ -148,6 +148,7 @@ SCALARS_PASSED_ON = {
     "flotilla.control.safety._solve": {"anx", "any_"},
     "flotilla.control.safety._solve_active": {"anx", "any_"},
     "flotilla.formation.cells._keep_pair": {"m"},
+    "flotilla.engine.loop.chunk_loop": {"n_steps"},
 }
 
 

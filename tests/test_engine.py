@@ -32,9 +32,9 @@ import pytest
 
 import flotilla
 from flotilla.engine.layout import State, new_monitor, prepare, unpack
-from flotilla.engine.loop import (BOUNDARY_MARGIN, initial_record, initial_state, integrate,
-                                  run_chunk)
-from flotilla.engine.step import SUBSTEPS, advance, evaluate, new_work, rhs
+from flotilla.engine.loop import (BOUNDARY_MARGIN, advance_at, evaluate_at, initial_record,
+                                  initial_state, integrate, kernels_for, run_chunk)
+from flotilla.engine.step import SUBSTEPS, new_work, rhs
 from flotilla.formation import potential
 from flotilla.formation.cells import build_cells, closest_pair_all, closest_pair_cells, new_cells
 from flotilla.formation.potential import agent_repulsion, agent_repulsion_cells
@@ -148,7 +148,7 @@ def test_separable_features_equal_direct_and_eq7(params):
 
 def _work_at(t, x, ep, dt=0.01):
     ws = new_work(ep, dt)
-    evaluate(t, x, ep, ws)
+    evaluate_at(kernels_for(ep), t, x, ep, ws)
     return ws
 
 
@@ -207,7 +207,7 @@ def test_direct_path_rk4_step_matches_twin_and_separable(params, name, method):
         ep = prepare(p, separable=sep)
         ws = _work_at(t, x, ep, dt)
         x_new = np.full_like(x, np.nan)
-        advance(t, x, x_new, dt, t + dt, ws.wc, ep, ws)
+        advance_at(kernels_for(ep), t, x, x_new, dt, t + dt, ws.wc, ep, ws)
         steps[sep] = x_new
         got = to_twin(x_new, p)
         for key in State._fields:
@@ -432,7 +432,7 @@ def _chunk(p, w, x0, n_steps, dt, cell_min):
     mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
     code = initial_record(x0, ep, w, mon)[0]
     assert code == 0
-    out = run_chunk(x0, 0, n_steps, dt, 5, ep, w, mon)
+    out = run_chunk(x0, 0, n_steps, dt, 5, ep, w, mon, kernels_for(ep))
     return ep, out, mon
 
 

@@ -21,7 +21,8 @@ from flotilla.control.differentiator import levant
 from flotilla.control.funnel import funnel, tracking_error, transformed_error
 from flotilla.engine.layout import prepare, unpack
 from flotilla.engine.loop import initial_state
-from flotilla.engine.step import advance, evaluate, new_work
+from flotilla.engine.loop import advance_at, evaluate_at, kernels_for
+from flotilla.engine.step import new_work
 from flotilla.formation.potential import agent_repulsion, obstacle_repulsion, potential
 from flotilla.formation.reference import reference_point, slot_offsets
 from flotilla.integrate import RK4_NODES, rk4_combine, rk4_stage
@@ -363,7 +364,8 @@ def test_vsp_subsystem_matches_closed_form():
     dt, n_steps, every = 0.01, 2000, 100
     ep = prepare(p)
     ws = new_work(ep, dt)
-    evaluate(0.0, x, ep, ws)
+    kernels = kernels_for(ep)
+    evaluate_at(kernels, 0.0, x, ep, ws)
     # Dense exact headings for the unwrap: Phi(k dt) = Phi(dt)^k (2000 products of 2x2
     # matrices, round-off ~1e-13); the comparisons below use exp(A t) itself.
     step_phi = _propagator(p.c1, p.c2, dt)
@@ -390,7 +392,7 @@ def test_vsp_subsystem_matches_closed_form():
             np.testing.assert_allclose(s.vsp_velocity, v_ex, rtol=0, atol=1e-9)
             np.testing.assert_allclose(s.psi_d, psi_ex, rtol=0, atol=1e-9)
         if k < n_steps:
-            advance(t, x, x_new, dt, (k + 1) * dt, ws.wc, ep, ws)
+            advance_at(kernels, t, x, x_new, dt, (k + 1) * dt, ws.wc, ep, ws)
             x, x_new = x_new, x
     # the VSPs did converge to their slots (the test is not trivial)
     assert np.abs(e).max() < 0.15 * np.abs(e0).max()

@@ -52,8 +52,8 @@ import pytest
 
 import flotilla
 from flotilla.engine.layout import VSP_P, State, prepare, state_size, unpack
-from flotilla.engine.loop import initial_state, integrate
-from flotilla.engine.step import advance, evaluate, new_work, rhs
+from flotilla.engine.loop import advance_at, evaluate_at, initial_state, integrate, kernels_for
+from flotilla.engine.step import new_work, rhs
 from flotilla.params import METHODS, method_params
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -497,9 +497,9 @@ def test_rk4_step_matches_twin(base_params, name, method):
         x = random_state(p, t, rng)
         want = twin.rk4_step(t, to_twin(x, p), dt, p)
         ws = new_work(ep, dt)
-        evaluate(t, x, ep, ws)
+        evaluate_at(kernels_for(ep), t, x, ep, ws)
         x_new = np.full_like(x, np.nan)
-        advance(t, x, x_new, dt, t + dt, ws.wc, ep, ws)
+        advance_at(kernels_for(ep), t, x, x_new, dt, t + dt, ws.wc, ep, ws)
         got = to_twin(x_new, p)
         where = f"{name}/{method} state {j}:"
         for key in State._fields:

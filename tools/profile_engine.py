@@ -18,9 +18,9 @@ from flotilla.control.backstepping import control_law, virtual_control
 from flotilla.control.differentiator import levant
 from flotilla.control.funnel import transformed_error
 from flotilla.engine.layout import prepare, unpack
-from flotilla.engine.loop import initial_state
+from flotilla.engine.loop import evaluate_at, initial_state, kernels_for
 from flotilla.engine.monitors import check
-from flotilla.engine.step import (advance, evaluate, new_work, stage_features, vehicle_stage,
+from flotilla.engine.step import (advance, new_work, stage_features, vehicle_stage,
                                   vsp_stage)
 from flotilla.learning.composite import network_output, spem, weight_update
 from flotilla.engine.layout import new_monitor
@@ -102,7 +102,7 @@ def main():
     x0 = initial_state(p, **sc.initial())
     ep = prepare(p)
     ws = new_work(ep, 0.01)
-    evaluate(0.0, x0, ep, ws)
+    evaluate_at(kernels_for(ep), 0.0, x0, ep, ws)
     x1 = x0.copy()
     mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
     parts = [("advance (one RK4 step)", _advance, (x0, x1, ep, ws)),

@@ -34,13 +34,15 @@ from typing import Callable, Iterable, NamedTuple, Sequence
 import numba
 import numpy as np
 import xarray as xr
-from numba import njit
+from numba import njit, typeof, types
 
 from .errors import ArgumentError, FailureEvent, ScenarioError
 from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
+from .engine.calls import address_of, call_at, return_type
 from .engine.layout import OK, Monitor, Record, new_monitor, prepare, unpack
-from .engine.loop import RawRun, failure_event, initial_record, initial_state, run_chunk
+from .engine.loop import (RawRun, failure_event, initial_record, initial_state, kernels_for,
+                          run_chunk)
 from .engine.monitors import extend_runs
 
 #: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
@@ -153,7 +155,7 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
 
 @njit(cache=True, nogil=True, _nrt=True)
 def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, agent, axis,
-                    t_event, active, rec, n_saved, ep):
+                    t_event, active, rec, n_saved, ep, kernels, runner):
     """Advance scenario b, if it is still running (code[b] == OK, steps[b] < n_total), by up
     to n_steps RK4 steps from its own step count, without the GIL (a thread of the pool).
 
@@ -161,7 +163,10 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
     code, agent, axis, t_event (B,), active (B, chunk) the chunk's obstacle flags (index j:
     the state after step k0 + j + 1), and rec (a Record with arrays (B, n_grid, ...)) with
     n_saved (B,) samples each.
-    ``ep`` is the scenario's :class:`~flotilla.engine.layout.EngineParams`. Only samples on the
+    ``ep`` is the scenario's :class:`~flotilla.engine.layout.EngineParams`, ``kernels`` its
+    :func:`~flotilla.engine.loop.kernels_for`, ``runner`` = :func:`chunk_runner`: run_chunk
+    is called through its address (flotilla.engine.calls; linked, this wrapper compiled the
+    whole engine again, 21-30 s). Only samples on the
     save grid (step index a multiple of save_every) are kept; the extra last-good-state sample
     that :func:`~flotilla.engine.loop.run_chunk` appends after a failure is not.
     """
@@ -169,8 +174,9 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
         return
     k0 = steps[b]
     n = min(n_steps, n_total - k0)
-    x, done, c, a, ax, t_ev, act, r = run_chunk(X[b].copy(), k0, n, dt, save_every, ep,
-                                                watch_at(W, b), monitor_at(M, b))
+    x, done, c, a, ax, t_ev, act, r = call_at(
+        run_chunk, runner[0], runner[1],
+        (X[b].copy(), k0, n, dt, save_every, ep, watch_at(W, b), monitor_at(M, b), kernels))
     absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, agent, axis,
            t_event, active, rec, n_saved)
 
@@ -178,6 +184,17 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
 # ---------------------------------------------------------------------------------------------
 # Seeds, threads
 # ---------------------------------------------------------------------------------------------
+
+def chunk_runner(ep, W, M, kernels) -> tuple[int, int]:
+    """(address, key) of :func:`~flotilla.engine.loop.run_chunk` for the types
+    :func:`run_batch_chunk` calls it with (ep: EngineParams; W, M: the stacked Watch and
+    Monitor; kernels: ep's Kernels). Valid in this process only."""
+    i64, f64 = types.int64, types.float64
+    watch = return_type(watch_at, (typeof(W), i64))
+    monitor = return_type(monitor_at, (typeof(M), i64))
+    return address_of(run_chunk, (types.Array(f64, 1, "C"), i64, i64, f64, i64, typeof(ep),
+                                  watch, monitor, typeof(kernels)))
+
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:
     """The scenario with its initial poses drawn from ``seed`` (``initial.pose`` dropped,
@@ -527,7 +544,8 @@ def _execute(scs, seeds, record, threads, progress, chunk_steps, stop, folder, g
     bs = _start_batch(scs, pws, inis, int(round(duration / dt)), dt, record, chunk_steps)
     if not run_batch_chunk.signatures:  # compile (or load) it: n_total = 0 returns at once
         run_batch_chunk(0, bs.X, bs.steps, 1, 0, dt, bs.save_every, bs.W, bs.M, bs.code,
-                        bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved, bs.EP[0])
+                        bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved, bs.EP[0],
+                        bs.KN[0], bs.RUN[0])
     compile_s = _time.perf_counter() - t0 if fresh else 0.0
     start += compile_s  # wall times are the runs' own
     wall0 = 0.0
@@ -618,6 +636,8 @@ class _Batch(NamedTuple):
     rec: Record  #: arrays (B, n_grid, ...)
     n_saved: np.ndarray
     EP: list  #: EngineParams of each scenario
+    KN: list  #: their engine.loop.Kernels
+    RUN: list  #: their chunk_runner
     n_total: int
     save_every: int
 
@@ -637,6 +657,7 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool,
         initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
         for (p, _), ini in zip(pws, inis)]))
     EP = [prepare(p) for p, _ in pws]
+    KN = [kernels_for(ep) for ep in EP]
     k_obstacles = pws[0][0].obstacles.shape[0]
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
                   zip(*[new_monitor(n, k_obstacles) for _ in range(B)])])
@@ -644,7 +665,8 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool,
                    for r0 in [_empty_record(n)] for f in Record._fields])
     bs = _Batch(X, np.zeros(B, np.int64), W, M, np.zeros(B, np.int64), np.full(B, -1, np.int64),
                 np.full(B, -1, np.int64), np.zeros(B), np.zeros((B, max(chunk_steps, 1)), np.bool_),
-                [[] for _ in range(B)], rec, np.zeros(B, np.int64), EP, n_total, save_every)
+                [[] for _ in range(B)], rec, np.zeros(B, np.int64), EP, KN,
+                [chunk_runner(ep, W, M, kn) for ep, kn in zip(EP, KN)], n_total, save_every)
     for b in range(B):
         c, a, ax, act0, r0 = initial_record(X[b], EP[b], _at(W, b), _at(M, b))
         bs.code[b], bs.agent[b], bs.axis[b] = c, a, ax
@@ -674,7 +696,7 @@ def _run_batch(bs: _Batch, dt: float, chunk_steps: int, threads, progress, stop,
     def advance(b):
         run_batch_chunk(b, bs.X, bs.steps, size[0], n_total, dt, bs.save_every, bs.W, bs.M,
                         bs.code, bs.agent, bs.axis, bs.t_event, bs.active, bs.rec, bs.n_saved,
-                        bs.EP[b])
+                        bs.EP[b], bs.KN[b], bs.RUN[b])
 
     def emit():
         nonlocal emitted
@@ -806,4 +828,4 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
 
 
 __all__ = ["simulate_batch", "resume_batch", "BatchResult", "with_seed", "parse_seeds", "set_threads",
-           "stack_params", "stack_watch", "run_batch_chunk"]
+           "stack_params", "stack_watch", "run_batch_chunk", "chunk_runner"]

@@ -19,6 +19,7 @@ import time as _time
 from typing import Callable, NamedTuple
 
 import numpy as np
+from numba import typeof, types
 
 from .. import faults as _faults
 from ..control.backstepping import control_input
@@ -34,11 +35,71 @@ from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LE
                      new_record, prepare, truncate, unpack)
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
+from .calls import address_of, call_at, return_type
 from .step import SUBSTEPS, advance, evaluate, new_work
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
 #: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
 BOUNDARY_MARGIN = 0.02
+
+
+class Kernels(NamedTuple):
+    """The addresses (and keys) of the step's compiled functions for one type of
+    :class:`~flotilla.engine.layout.EngineParams`, which :func:`run_chunk` calls through
+    :func:`flotilla.engine.calls.call_at`: :func:`kernels_for`. Valid in this process only."""
+
+    advance: int
+    advance_key: int
+    evaluate: int
+    evaluate_key: int
+
+
+_VECTOR = types.Array(types.float64, 1, "C")
+_KERNELS: dict = {}
+
+
+def kernels_for(ep) -> Kernels:
+    """The :class:`Kernels` of ``ep`` (EngineParams) in this process: :func:`advance` and
+    :func:`evaluate` compiled (or loaded from the cache) for the types :func:`run_chunk` calls
+    them with, once per type of ``ep``."""
+    ep_type = typeof(ep)
+    got = _KERNELS.get(ep_type)
+    if got is None:
+        ws_type = return_type(new_work, (ep_type, types.float64))
+        wc_type = ws_type.types[ws_type.fields.index("wc")]
+        f64 = types.float64
+        got = Kernels(*address_of(advance, (f64, _VECTOR, _VECTOR, f64, f64, wc_type, ep_type,
+                                            ws_type)),
+                      *address_of(evaluate, (f64, _VECTOR, ep_type, ws_type)))
+        _KERNELS[ep_type] = got
+    return got
+
+
+@jit_stage
+def step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws):
+    """:func:`~flotilla.engine.step.advance` (one RK4 step) through its address."""
+    call_at(advance, kernels.advance, kernels.advance_key, (t, x, x_new, h, t_new, wc, ep, ws))
+
+
+@jit_stage
+def step_evaluate(kernels, t, x, ep, ws):
+    """:func:`~flotilla.engine.step.evaluate` (the first stage at (t, x)) through its
+    address."""
+    call_at(evaluate, kernels.evaluate, kernels.evaluate_key, (t, x, ep, ws))
+
+
+@jit
+def advance_at(kernels, t, x, x_new, h, t_new, wc, ep, ws):
+    """:func:`~flotilla.engine.step.advance` for callers in Python (tests, tools), through its
+    address: ``kernels`` = :func:`kernels_for` (ep). (The step's functions have no wrapper for
+    Python: unboxing their two hundred arrays was compile time in every cold start.)"""
+    step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws)
+
+
+@jit
+def evaluate_at(kernels, t, x, ep, ws):
+    """:func:`~flotilla.engine.step.evaluate` for callers in Python, as :func:`advance_at`."""
+    step_evaluate(kernels, t, x, ep, ws)
 
 
 @jit_sum
@@ -86,23 +147,22 @@ def store(rec, j, t, x, ep, ws):
 
 
 @jit_stage
-def diagnose(t, x, x_new, dt, ep, w, mon, ws):
-    """Re-integrate a step that turned the state non-finite in SUBSTEPS sub-steps; (code,
-    agent, axis, time) of what happened first. Inlined into run_chunk, its one caller: as a
-    function of its own it cost 7 s of compile time, LLVM optimising again the evaluate and
-    advance it calls (Numba links every callee into its caller's module)."""
+def diagnose(t, x, x_new, dt, ep, w, mon, ws, kernels, xs, xn):
+    """Re-integrate a step that turned the state non-finite in SUBSTEPS sub-steps (xs, xn:
+    scratch states); (code, agent, axis, time) of what happened first. Inlined into
+    :func:`chunk_loop`, its one caller."""
     n = ep.slot_offset.shape[1]
     h = dt / SUBSTEPS
-    xs = x.copy()
-    xn = np.empty_like(x)
-    evaluate(t, xs, ep, ws)
+    for i in range(x.size):  # (a slice assignment needs reference counting)
+        xs[i] = x[i]
+    step_evaluate(kernels, t, xs, ep, ws)
     for sub in range(SUBSTEPS):
         t0 = t + sub * h
         t_sub = t + (sub + 1) * h
-        advance(t0, xs, xn, h, t_sub, ws.wc_sub, ep, ws)
+        step_advance(kernels, t0, xs, xn, h, t_sub, ws.wc_sub, ep, ws)
         code, agent, axis, _ = observe(t_sub, xn, 0.0, ep, w, mon, ws)
         if code == DIVERGED:
-            evaluate(t0, xs, ep, ws)
+            step_evaluate(kernels, t0, xs, ep, ws)
             m, _ = funnel(t0, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
             i, a, margin = closest_to_funnel(ws.e, m)
             if margin < BOUNDARY_MARGIN:
@@ -116,7 +176,7 @@ def diagnose(t, x, x_new, dt, ep, w, mon, ws):
 
 
 @jit_alloc
-def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
+def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon, kernels):
     """Advance x from step k0 by up to n_steps RK4 steps of the closed loop.
 
     Returns (x, steps_done, code, agent, axis, t_event, active flags (n_steps,), record).
@@ -127,68 +187,88 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon):
     With ``n_steps == 0`` the state x at k0 dt is checked (as after a step, without advancing
     the timers) and recorded: the initial record, or the check of a state a fault edited.
     This is the one compiled entry point of a single run (so the engine compiles once).
+    ``kernels`` = :func:`kernels_for` (ep): the step's functions, called through their
+    addresses (:mod:`flotilla.engine.calls`).
+
+    It allocates the chunk's buffers and hands them to :func:`chunk_loop`, which runs
+    without reference counting (here every use of an array of the work tuple would count
+    references: the function was a third of its module's compile time).
     """
     n = ep.slot_offset.shape[1]
     ws = new_work(ep, dt)
-    xa = x.copy()
-    evaluate(k0 * dt, xa, ep, ws)
-    if n_steps == 0:
-        rec = new_record(n_steps + 1, n)
-        code, agent, axis, act = observe(k0 * dt, xa, 0.0, ep, w, mon, ws)
-        store(rec, n_steps, k0 * dt, xa, ep, ws)
-        active = np.zeros(n_steps + 1, np.bool_)
-        active[n_steps] = act
-        return xa, n_steps, code, agent, axis, k0 * dt, active, rec
     n_save = 0
     for k in range(k0 + 1, k0 + n_steps + 1):
         if k % save_every == 0:
             n_save += 1
     rec = new_record(n_save + 1, n)
-    active = np.zeros(n_steps, np.bool_)
-    xb = np.empty_like(x)
-    jj = np.int64(0)  # not a literal 0: that would compile store and truncate twice
+    active = np.zeros(max(n_steps, 1), np.bool_)
+    xa = x.copy()
+    xb, xs, xn = np.empty_like(x), np.empty_like(x), np.empty_like(x)
+    steps, code, agent, axis, t_event, jj, swapped, n_active = chunk_loop(
+        xa, xb, xs, xn, k0, n_steps, dt, save_every, ep, w, mon, ws, kernels, rec, active)
+    return (xb if swapped else xa, steps, code, agent, axis, t_event, active[:n_active],
+            truncate(rec, jj))
+
+
+@jit_inner
+def chunk_loop(xa, xb, xs, xn, k0, n_steps, dt, save_every, ep, w, mon, ws, kernels, rec,
+               active):
+    """The loop of :func:`run_chunk` from the state xa (xb, xs, xn: scratch states of its
+    size), writing samples into rec and obstacle flags into active. Returns (steps done,
+    code, agent, axis, t_event, samples written, whether the state returned is xb rather
+    than xa, flags written)."""
+    swapped = False
+    step_evaluate(kernels, k0 * dt, xa, ep, ws)
+    jj = np.int64(0)  # not a literal 0: that would compile store twice
+    if n_steps == 0:
+        code, agent, axis, act = observe(k0 * dt, xa, 0.0, ep, w, mon, ws)
+        store(rec, jj, k0 * dt, xa, ep, ws)
+        active[0] = act
+        return 0, code, agent, axis, k0 * dt, 1, swapped, 1
     for step in range(n_steps):
         k = k0 + step
         t = k * dt
         t_new = (k + 1) * dt
-        advance(t, xa, xb, dt, t_new, ws.wc, ep, ws)
+        step_advance(kernels, t, xa, xb, dt, t_new, ws.wc, ep, ws)
         if all_finite(xb):
             code, agent, axis, act = check(t_new, xb, dt, ep, w, mon, ws)
             t_event = t_new
         else:
-            code, agent, axis, t_event = diagnose(t, xa, xb, dt, ep, w, mon, ws)
+            code, agent, axis, t_event = diagnose(t, xa, xb, dt, ep, w, mon, ws, kernels, xs,
+                                                  xn)
             act = False
         if code == VSP_STALLED:
             # A stall is a good state at which the run ends: keep it as the last sample.
             active[step] = act
             store(rec, jj, t_new, xb, ep, ws)
-            return (xb, step + 1, code, agent, axis, t_event, active[:step + 1],
-                    truncate(rec, jj + 1))
+            return step + 1, code, agent, axis, t_event, jj + 1, not swapped, step + 1
         if code != OK:
             if k % save_every != 0:
-                evaluate(t, xa, ep, ws)
+                step_evaluate(kernels, t, xa, ep, ws)
                 observe(t, xa, 0.0, ep, w, mon, ws)
                 store(rec, jj, t, xa, ep, ws)
                 jj += 1
-            return xa, step, code, agent, axis, t_event, active[:step], truncate(rec, jj)
+            return step, code, agent, axis, t_event, jj, swapped, step
         active[step] = act
         xa, xb = xb, xa
+        swapped = not swapped
         if (k + 1) % save_every == 0:
             store(rec, jj, t_new, xa, ep, ws)
             jj += 1
-    return xa, n_steps, OK, -1, -1, n_steps * dt + k0 * dt, active, truncate(rec, jj)
+    return n_steps, OK, -1, -1, n_steps * dt + k0 * dt, jj, swapped, n_steps
 
 
 def initial_record(x, ep, w, mon):
     """Check and record the state at t = 0: (code, agent, axis, active, record)."""
-    _, _, code, agent, axis, _, active, rec = run_chunk(x, 0, 0, 0.01, 1, ep, w, mon)
+    _, _, code, agent, axis, _, active, rec = run_chunk(x, 0, 0, 0.01, 1, ep, w, mon,
+                                                        kernels_for(ep))
     return code, agent, axis, bool(active[0]), rec
 
 
 def observe_state(k, dt, x, ep, w, mon):
     """The loop's check of the state x at step k (after a fault edited it): (code, agent,
     axis)."""
-    return run_chunk(x, k, 0, dt, 1, ep, w, mon)[2:5]
+    return run_chunk(x, k, 0, dt, 1, ep, w, mon, kernels_for(ep))[2:5]
 
 
 def _quiet_watch():
@@ -313,6 +393,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     emit = records.append if sink is None else sink
     k, x, p, mon, runs, faults_done, saved, wall0, failure = _begin(p, w, x0, resume, emit)
     ep = prepare(p)
+    kernels = kernels_for(ep)
     pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])[faults_done:]
     every = checkpoint_steps if checkpoint is not None and checkpoint_steps > 0 else 0
     next_ck = (k // every + 1) * every if every else n_total + 1
@@ -331,6 +412,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
             x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
             faults_done += 1
             ep = prepare(p)  # a fault may change the parameters
+            kernels = kernels_for(ep)
             code, agent, axis = observe_state(k, dt, x, ep, w, mon)
             if code != OK:
                 failure = failure_event(code, agent, axis, k * dt)
@@ -338,7 +420,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
         n = min(chunk_steps, n_total - k, pending[0][0] - k if pending else n_total,
                 next_ck - k)
         x, done, code, agent, axis, t_ev, act, rec = run_chunk(x, k, n, dt, save_every, ep, w,
-                                                               mon)
+                                                               mon, kernels)
         emit(rec)
         saved += rec.time.size
         extend_runs(runs, act, k + 1)
@@ -359,5 +441,6 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
                   x, integrals, interrupted, p, saved)
 
 
-__all__ = ["integrate", "initial_state", "run_chunk", "initial_record", "observe_state",
+__all__ = ["integrate", "initial_state", "run_chunk", "Kernels", "kernels_for", "advance_at",
+           "evaluate_at", "initial_record", "observe_state",
            "failure_event", "RawRun", "Snapshot", "BOUNDARY_MARGIN"]

@@ -44,7 +44,7 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from ..vmath import cos_sin, jit, jit_alloc, jit_inner, jit_stage
+from ..vmath import cos_sin, jit_alloc, jit_inner, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
@@ -469,7 +469,7 @@ def thrusters(y, sp, sw, k):
                        sp.windup_chen, k[WINDUP:WINDUP + 3])
 
 
-@jit
+@jit_inner
 def evaluate(t, x, ep, ws):
     """The first stage of a step from (t, x): VSP derivative dv[0], vehicle derivative kk[0]
     and the signals at (t, x) in ws."""
@@ -514,7 +514,7 @@ def step_discrete(t, t_new, s_new, ep):
                        ep.current_decay, s_new.current_offset)
 
 
-@jit
+@jit_inner
 def advance(t, x, x_new, h, t_new, wc, ep, ws):
     """One RK4 step of length h from (t, x), given its first stage in ws (:func:`evaluate`),
     into x_new; then the first stage of the next step at (t_new, x_new) into ws (t_new = t + h

@@ -5,6 +5,17 @@ import pytest
 import flotilla
 
 
+def pytest_configure(config):
+    """With xdist workers, compile (or load) the engine once here, before they start, instead
+    of in every worker at the same moment: on a cold cache flotilla compiles on two cores
+    (flotilla.engine.warmup), and the workers then load what this process cached."""
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", default=None):
+        return
+    short = flotilla.load_scenario("paper").with_value("simulation.duration", 0.02)
+    flotilla.simulate(short)
+    flotilla.simulate_batch([short, short])
+
+
 @pytest.fixture(scope="session")
 def paper():
     return flotilla.load_scenario("paper")

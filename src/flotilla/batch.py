@@ -111,26 +111,43 @@ def _at(stacked: NamedTuple, b: int) -> NamedTuple:
     return type(stacked)(*[f[b] for f in stacked])
 
 
+@njit(cache=True, _nrt=False)
+def copy_vector(dst, src):
+    """dst[:] = src (1-d, same length) as a plain loop: Numba's slice assignment compiles a
+    general broadcasting copy with an overlap check (6 s of compile time for a sample's
+    copy)."""
+    for a in range(src.shape[0]):
+        dst[a] = src[a]
+
+
+@njit(cache=True, _nrt=False)
+def copy_matrix(dst, src):
+    """dst[:] = src (2-d, same shape), as :func:`copy_vector`."""
+    for a in range(src.shape[0]):
+        for c in range(src.shape[1]):
+            dst[a, c] = src[a, c]
+
+
 @njit(cache=True, _nrt=True)
 def copy_sample(rec, b, j, r, i):
     """rec[b, j] = r[i] for every field of a Record (rec has the scenario axis)."""
     rec.time[b, j] = r.time[i]
-    rec.pose[b, j] = r.pose[i]
-    rec.velocity[b, j] = r.velocity[i]
-    rec.desired_pose[b, j] = r.desired_pose[i]
-    rec.tracking_error[b, j] = r.tracking_error[i]
     rec.funnel[b, j] = r.funnel[i]
-    rec.control[b, j] = r.control[i]
-    rec.virtual_control[b, j] = r.virtual_control[i]
-    rec.vsp_position[b, j] = r.vsp_position[i]
-    rec.vsp_velocity[b, j] = r.vsp_velocity[i]
-    rec.f[b, j] = r.f[i]
-    rec.f_estimate[b, j] = r.f_estimate[i]
-    rec.prediction_error[b, j] = r.prediction_error[i]
-    rec.weight_norm[b, j] = r.weight_norm[i]
-    rec.integrals[b, j] = r.integrals[i]
-    rec.applied_control[b, j] = r.applied_control[i]
-    rec.measured_pose[b, j] = r.measured_pose[i]
+    copy_matrix(rec.pose[b, j], r.pose[i])
+    copy_matrix(rec.velocity[b, j], r.velocity[i])
+    copy_matrix(rec.desired_pose[b, j], r.desired_pose[i])
+    copy_matrix(rec.tracking_error[b, j], r.tracking_error[i])
+    copy_matrix(rec.control[b, j], r.control[i])
+    copy_matrix(rec.virtual_control[b, j], r.virtual_control[i])
+    copy_matrix(rec.vsp_position[b, j], r.vsp_position[i])
+    copy_matrix(rec.vsp_velocity[b, j], r.vsp_velocity[i])
+    copy_matrix(rec.f[b, j], r.f[i])
+    copy_matrix(rec.f_estimate[b, j], r.f_estimate[i])
+    copy_matrix(rec.prediction_error[b, j], r.prediction_error[i])
+    copy_vector(rec.weight_norm[b, j], r.weight_norm[i])
+    copy_matrix(rec.integrals[b, j], r.integrals[i])
+    copy_matrix(rec.applied_control[b, j], r.applied_control[i])
+    copy_matrix(rec.measured_pose[b, j], r.measured_pose[i])
 
 
 @njit(cache=True, _nrt=True)
@@ -139,9 +156,9 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
     """Write what one chunk of scenario b returned (state, step count, the chunk's obstacle
     flags, the samples on the save grid, the event) into the batch arrays."""
     cap = rec.time.shape[1]
-    X[b, :] = x
+    copy_vector(X[b], x)
     steps[b] = k0 + done
-    active[b, :done] = act
+    copy_vector(active[b, :done], act)
     m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
     j0 = n_saved[b]
     for i in range(min(m, cap - j0)):

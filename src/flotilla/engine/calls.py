@@ -31,13 +31,17 @@ def signature_key(argtypes) -> int:
     return zlib.crc32(repr(tuple(argtypes)).encode()) & 0x7FFFFFFF
 
 
-def address_of(function, argtypes) -> tuple[int, int]:
+def address_of(function, argtypes, returns_nothing: bool = False) -> tuple[int, int]:
     """(address, key) of the compiled overload of ``function`` (a Numba dispatcher) for the
     Numba types ``argtypes``, compiling it or loading it from the cache first: what
-    :func:`call_at` needs to call it. Valid in this process only."""
+    :func:`call_at` (or, with ``returns_nothing``, :func:`call_void_at`) needs to call it.
+    Valid in this process only."""
     argtypes = tuple(types.unliteral(t) for t in argtypes)
     function.compile(argtypes)
     cres = function.overloads[argtypes]
+    if returns_nothing and cres.signature.return_type != types.none:
+        raise RuntimeError(f"{function.py_func.__qualname__} returns "
+                           f"{cres.signature.return_type}, not None")
     address = cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
     if not address:
         raise RuntimeError(f"no compiled code of {function.py_func.__qualname__} for {argtypes}")
@@ -52,20 +56,13 @@ def return_type(function, argtypes):
     return function.overloads[argtypes].signature.return_type
 
 
-@intrinsic
-def call_at(typingctx, function, address, key, args):
-    """``function(*args)`` called through ``address`` (int64, from :func:`address_of` for the
-    types of ``args``, a tuple), checked against ``key``. ``function`` is only typed here: it is
-    compiled for those types (or loaded) but not linked into the caller."""
-    if not isinstance(function, types.Dispatcher) or not isinstance(args, types.BaseTuple):
-        return None
+def _typing(function, address, key, args, restype):
+    """(signature, codegen) of a call of ``function`` through ``address`` with ``args`` (a
+    tuple type) returning ``restype``."""
     argtypes = tuple(types.unliteral(t) for t in args)
-    dispatcher = function.dispatcher
-    dispatcher.compile(argtypes)
-    restype = dispatcher.overloads[argtypes].signature.return_type
     expected = signature_key(argtypes)
-    message = (f"flotilla: the address given for {dispatcher.py_func.__qualname__} is not that "
-               f"of its overload for {argtypes}",)
+    message = (f"flotilla: the address given for {function.dispatcher.py_func.__qualname__} is "
+               f"not that of its overload for {argtypes}",)
 
     def codegen(context, builder, sig, llargs):
         _, addr, got, packed = llargs
@@ -85,4 +82,30 @@ def call_at(typingctx, function, address, key, args):
     return restype(function, types.int64, types.int64, args), codegen
 
 
-__all__ = ["call_at", "address_of", "return_type", "signature_key"]
+def _is_call(function, args):
+    return isinstance(function, types.Dispatcher) and isinstance(args, types.BaseTuple)
+
+
+@intrinsic
+def call_at(typingctx, function, address, key, args):
+    """``function(*args)`` called through ``address`` (int64, from :func:`address_of` for the
+    types of ``args``, a tuple), checked against ``key``. ``function`` is only typed here: it is
+    compiled for those types (or loaded) but not linked into the caller."""
+    if not _is_call(function, args):
+        return None
+    argtypes = tuple(types.unliteral(t) for t in args)
+    return _typing(function, address, key, args, return_type(function.dispatcher, argtypes))
+
+
+@intrinsic
+def call_void_at(typingctx, function, address, key, args):
+    """:func:`call_at` for a ``function`` that returns nothing (None), which is not even
+    compiled while the caller is: the caller can be compiled while the callee is compiled in
+    another process (:mod:`flotilla.engine.warmup`). Whoever looks up the address checks that
+    the callee returns nothing (:func:`address_of` with ``returns_nothing``)."""
+    if not _is_call(function, args):
+        return None
+    return _typing(function, address, key, args, types.none)
+
+
+__all__ = ["call_at", "call_void_at", "address_of", "return_type", "signature_key"]

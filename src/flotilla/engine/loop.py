@@ -35,7 +35,8 @@ from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LE
                      new_record, prepare, truncate, unpack)
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
-from .calls import address_of, call_at, return_type
+from . import warmup
+from .calls import address_of, call_void_at, return_type
 from .step import SUBSTEPS, advance, evaluate, new_work
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
@@ -56,21 +57,45 @@ class Kernels(NamedTuple):
 
 _VECTOR = types.Array(types.float64, 1, "C")
 _KERNELS: dict = {}
+_KERNELS_TYPE = typeof(Kernels(0, 0, 0, 0))
 
 
-def kernels_for(ep) -> Kernels:
+def step_signatures(ep_type):
+    """The argument types (Numba) of :func:`advance` and :func:`evaluate` as :func:`run_chunk`
+    calls them, for EngineParams of type ``ep_type``."""
+    ws_type = return_type(new_work, (ep_type, types.float64))
+    wc_type = ws_type.types[ws_type.fields.index("wc")]
+    f64 = types.float64
+    return ((f64, _VECTOR, _VECTOR, f64, f64, wc_type, ep_type, ws_type),
+            (f64, _VECTOR, ep_type, ws_type))
+
+
+def kernels_for(ep, w=None, mon=None) -> Kernels:
     """The :class:`Kernels` of ``ep`` (EngineParams) in this process: :func:`advance` and
     :func:`evaluate` compiled (or loaded from the cache) for the types :func:`run_chunk` calls
-    them with, once per type of ``ep``."""
+    them with, once per type of ``ep``.
+
+    When the step is not cached, a helper process compiles :func:`advance` while this one
+    compiles, given the run's Watch ``w`` and Monitor ``mon``, :func:`run_chunk` for them,
+    then :func:`evaluate`, whose callees the helper has cached by then
+    (:mod:`flotilla.engine.warmup`)."""
     ep_type = typeof(ep)
     got = _KERNELS.get(ep_type)
     if got is None:
-        ws_type = return_type(new_work, (ep_type, types.float64))
-        wc_type = ws_type.types[ws_type.fields.index("wc")]
-        f64 = types.float64
-        got = Kernels(*address_of(advance, (f64, _VECTOR, _VECTOR, f64, f64, wc_type, ep_type,
-                                            ws_type)),
-                      *address_of(evaluate, (f64, _VECTOR, ep_type, ws_type)))
+        adv, ev = step_signatures(ep_type)
+        helper = warmup.start_step(ep, advance, adv)
+        try:
+            if helper is not None and w is not None and mon is not None:
+                run_chunk.compile((_VECTOR, types.int64, types.int64, types.float64,
+                                   types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
+            ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
+        except BaseException:
+            if helper is not None:
+                helper.stop()
+            raise
+        if helper is not None:
+            helper.wait()
+        got = Kernels(*address_of(advance, adv, returns_nothing=True), *ev_at)
         _KERNELS[ep_type] = got
     return got
 
@@ -78,14 +103,15 @@ def kernels_for(ep) -> Kernels:
 @jit_stage
 def step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws):
     """:func:`~flotilla.engine.step.advance` (one RK4 step) through its address."""
-    call_at(advance, kernels.advance, kernels.advance_key, (t, x, x_new, h, t_new, wc, ep, ws))
+    call_void_at(advance, kernels.advance, kernels.advance_key,
+                 (t, x, x_new, h, t_new, wc, ep, ws))
 
 
 @jit_stage
 def step_evaluate(kernels, t, x, ep, ws):
     """:func:`~flotilla.engine.step.evaluate` (the first stage at (t, x)) through its
     address."""
-    call_at(evaluate, kernels.evaluate, kernels.evaluate_key, (t, x, ep, ws))
+    call_void_at(evaluate, kernels.evaluate, kernels.evaluate_key, (t, x, ep, ws))
 
 
 @jit
@@ -261,14 +287,14 @@ def chunk_loop(xa, xb, xs, xn, k0, n_steps, dt, save_every, ep, w, mon, ws, kern
 def initial_record(x, ep, w, mon):
     """Check and record the state at t = 0: (code, agent, axis, active, record)."""
     _, _, code, agent, axis, _, active, rec = run_chunk(x, 0, 0, 0.01, 1, ep, w, mon,
-                                                        kernels_for(ep))
+                                                        kernels_for(ep, w, mon))
     return code, agent, axis, bool(active[0]), rec
 
 
 def observe_state(k, dt, x, ep, w, mon):
     """The loop's check of the state x at step k (after a fault edited it): (code, agent,
     axis)."""
-    return run_chunk(x, k, 0, dt, 1, ep, w, mon, kernels_for(ep))[2:5]
+    return run_chunk(x, k, 0, dt, 1, ep, w, mon, kernels_for(ep, w, mon))[2:5]
 
 
 def _quiet_watch():
@@ -393,7 +419,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     emit = records.append if sink is None else sink
     k, x, p, mon, runs, faults_done, saved, wall0, failure = _begin(p, w, x0, resume, emit)
     ep = prepare(p)
-    kernels = kernels_for(ep)
+    kernels = kernels_for(ep, w, mon)
     pending = _faults.schedule(faults, dt, n_total, p.offsets.shape[0])[faults_done:]
     every = checkpoint_steps if checkpoint is not None and checkpoint_steps > 0 else 0
     next_ck = (k // every + 1) * every if every else n_total + 1
@@ -412,7 +438,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
             x, p, mon = _faults.apply(pending.pop(0)[1], x, p, mon)
             faults_done += 1
             ep = prepare(p)  # a fault may change the parameters
-            kernels = kernels_for(ep)
+            kernels = kernels_for(ep, w, mon)
             code, agent, axis = observe_state(k, dt, x, ep, w, mon)
             if code != OK:
                 failure = failure_event(code, agent, axis, k * dt)

@@ -11,8 +11,7 @@ from numba import typeof
 
 from flotilla.engine import warmup
 from flotilla.engine.layout import prepare
-from flotilla.engine.loop import step_signatures
-from flotilla.engine.step import advance
+from flotilla.engine.step import advance, step_signatures
 
 from killing import child_env
 

@@ -36,8 +36,8 @@ from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LE
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
 from . import warmup
-from .calls import address_of, call_void_at, return_type
-from .step import SUBSTEPS, advance, evaluate, new_work
+from .calls import address_of, call_void_at
+from .step import SUBSTEPS, VECTOR, advance, evaluate, new_work, step_signatures
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
 #: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
@@ -55,19 +55,8 @@ class Kernels(NamedTuple):
     evaluate_key: int
 
 
-_VECTOR = types.Array(types.float64, 1, "C")
 _KERNELS: dict = {}
 _KERNELS_TYPE = typeof(Kernels(0, 0, 0, 0))
-
-
-def step_signatures(ep_type):
-    """The argument types (Numba) of :func:`advance` and :func:`evaluate` as :func:`run_chunk`
-    calls them, for EngineParams of type ``ep_type``."""
-    ws_type = return_type(new_work, (ep_type, types.float64))
-    wc_type = ws_type.types[ws_type.fields.index("wc")]
-    f64 = types.float64
-    return ((f64, _VECTOR, _VECTOR, f64, f64, wc_type, ep_type, ws_type),
-            (f64, _VECTOR, ep_type, ws_type))
 
 
 def kernels_for(ep, w=None, mon=None) -> Kernels:
@@ -86,7 +75,7 @@ def kernels_for(ep, w=None, mon=None) -> Kernels:
         helper = warmup.start_step(ep, advance, adv)
         try:
             if helper is not None and w is not None and mon is not None:
-                run_chunk.compile((_VECTOR, types.int64, types.int64, types.float64,
+                run_chunk.compile((VECTOR, types.int64, types.int64, types.float64,
                                    types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
             ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
         except BaseException:

@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import types
 
 from ..control.backstepping import control_input, control_law, virtual_control
 from ..control.differentiator import levant
@@ -44,6 +45,7 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
+from .calls import return_type
 from ..vmath import cos_sin, jit_alloc, jit_inner, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
@@ -565,6 +567,20 @@ def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
         held_inputs(t_new, s_new, ep, ws)
 
 
+#: Numba's type of a state vector (float64, 1-d, C-contiguous).
+VECTOR = types.Array(types.float64, 1, "C")
+
+
+def step_signatures(ep_type):
+    """The argument types (Numba) of :func:`advance` and :func:`evaluate` as :func:`run_chunk`
+    calls them, for EngineParams of type ``ep_type``."""
+    ws_type = return_type(new_work, (ep_type, types.float64))
+    wc_type = ws_type.types[ws_type.fields.index("wc")]
+    f64 = types.float64
+    return ((f64, VECTOR, VECTOR, f64, f64, wc_type, ep_type, ws_type),
+            (f64, VECTOR, ep_type, ws_type))
+
+
 class Outputs(NamedTuple):
     """Signals of one evaluation of the closed loop (agents on the leading axis)."""
 
@@ -614,6 +630,6 @@ def rhs(t, x, ep):
     return x_dot, out
 
 
-__all__ = ["Work", "new_work", "evaluate", "advance", "vsp_stage", "obstacles_at", "vehicle_stage",
+__all__ = ["Work", "new_work", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
            "PlantParams", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]

@@ -92,8 +92,7 @@ def main() -> None:
     """The helper: compile the step for the pickled EngineParams in ``sys.argv[1]``."""
     from numba import typeof
 
-    from .loop import step_signatures
-    from .step import advance
+    from .step import advance, step_signatures
 
     with open(sys.argv[1], "rb") as f:
         ep = pickle.load(f)

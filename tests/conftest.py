@@ -12,8 +12,12 @@ def pytest_configure(config):
     if hasattr(config, "workerinput") or not config.getoption("numprocesses", default=None):
         return
     short = flotilla.load_scenario("paper").with_value("simulation.duration", 0.02)
-    flotilla.simulate(short)
-    flotilla.simulate_batch([short, short])
+    try:
+        flotilla.simulate(short)
+        flotilla.simulate_batch([short, short])
+    except Exception as e:  # the tests will show what is wrong; do not stop the session here
+        config.issue_config_time_warning(
+            pytest.PytestWarning(f"the engine's warm-up failed: {e!r}"), stacklevel=1)
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,9 @@ import pytest
 from numba import njit, types
 
 import flotilla
-from flotilla.engine.calls import address_of, call_at, signature_key
+import pickle
+
+from flotilla.engine.calls import Address, address_of, call_at, signature_key
 from flotilla.engine.layout import prepare
 from flotilla.engine.loop import Kernels, advance_at, evaluate_at, initial_state, kernels_for
 from flotilla.engine.step import new_work
@@ -56,8 +58,32 @@ def test_a_key_for_other_types_is_refused_in_compiled_code():
     address, key = address_of(_callee, (_VEC, _VEC, _SCALE))
     with pytest.raises(RuntimeError, match="not that of its overload"):
         _through_address(address, key + 1, x, np.empty_like(x), (2.0, 0.5))
-    assert key == signature_key((_VEC, _VEC, _SCALE))
-    assert key != signature_key((_VEC, _VEC, types.UniTuple(types.float32, 2)))
+    name = f"{__name__}._callee"
+    assert key == signature_key(name, (_VEC, _VEC, _SCALE), types.float64)
+    others = [(name, (_VEC, _VEC, types.UniTuple(types.float32, 2)), types.float64),
+              (name, (_VEC, _VEC, _SCALE), types.none),  # the callee compiled otherwise
+              (name + "2", (_VEC, _VEC, _SCALE), types.float64)]
+    assert all(signature_key(*o) != key for o in others)
+
+
+def test_named_tuples_are_keyed_with_their_field_names():
+    """Two fields of the same type swapped read the same in a Numba type's repr."""
+    from collections import namedtuple
+
+    from numba import typeof
+
+    a = typeof(namedtuple("Pair", "left right")(np.zeros(2), np.zeros(2)))
+    b = typeof(namedtuple("Pair", "right left")(np.zeros(2), np.zeros(2)))
+    assert repr(a) == repr(b)
+    assert signature_key("f", (a,), types.none) != signature_key("f", (b,), types.none)
+
+
+def test_addresses_refuse_to_be_pickled():
+    address = address_of(_callee, (_VEC, _VEC, _SCALE))
+    assert isinstance(address, Address)
+    for value in (address, Kernels(1, 2, 3, 4)):
+        with pytest.raises(TypeError, match="only in the process"):
+            pickle.dumps(value)
 
 
 def test_the_engine_step_through_its_kernels_is_the_one_the_loop_runs(short_paper):

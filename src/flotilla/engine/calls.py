@@ -11,8 +11,11 @@ instead, so the caller's module holds only a declaration of it (the callee is st
 once, in its own module and cache file).
 
 The address comes from :func:`address_of` in the same process (it is not valid in another),
-with a key computed from the argument types on both sides; a call with the address of an
-overload for other types raises ``RuntimeError`` instead of jumping into the wrong code.
+with a key computed from the function's name, argument types and return type on both sides;
+a call given the key of another overload (other types, or a callee compiled from other
+sources than the caller expects) raises ``RuntimeError`` before the jump. The key cannot tell
+an address from another process: the tuples that carry addresses
+(:class:`flotilla.engine.loop.Kernels`, :class:`Address`) refuse to be pickled.
 Results are those of a direct call: the callee is the same compiled function (LLVM inlines
 neither, and the engine's arithmetic has no fast-math flag that inlining could change).
 """
@@ -20,18 +23,50 @@ neither, and the engine's arithmetic has no fast-math flag that inlining could c
 from __future__ import annotations
 
 import zlib
+from typing import NamedTuple
 
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
 
-def signature_key(argtypes) -> int:
-    """A key of the argument types (Numba types) that is the same in every process."""
-    return zlib.crc32(repr(tuple(argtypes)).encode()) & 0x7FFFFFFF
+def _describe(t) -> str:
+    """A Numba type spelled out with the field names of its named tuples (a type's repr omits
+    them: two fields of the same type swapped would read the same)."""
+    if isinstance(t, types.BaseNamedTuple):
+        return (f"{t.instance_class.__qualname__}("
+                + ", ".join(f"{f}={_describe(u)}" for f, u in zip(t.fields, t.types)) + ")")
+    if isinstance(t, (types.BaseTuple, tuple, list)):
+        return "(" + ", ".join(_describe(u) for u in (t.types if isinstance(t, types.Type)
+                                                      else t)) + ")"
+    return repr(t)
 
 
-def address_of(function, argtypes, returns_nothing: bool = False) -> tuple[int, int]:
+def signature_key(name: str, argtypes, restype) -> int:
+    """A key of a compiled function's name, argument types and return type (Numba types) that
+    is the same in every process: a caller compiled against another version of the callee
+    (Numba's cache recompiles a function only when its own file changes) finds another key."""
+    text = name + _describe(tuple(argtypes)) + "->" + _describe(restype)
+    return zlib.crc32(text.encode()) & 0x7FFFFFFF
+
+
+class Address(NamedTuple):
+    """(address, key) of a compiled function (:func:`address_of`); valid in this process only,
+    so it refuses to be pickled."""
+
+    address: int
+    key: int
+
+    def __reduce__(self):
+        raise TypeError(NOT_PORTABLE)
+
+
+#: Why a tuple of addresses cannot be pickled.
+NOT_PORTABLE = ("compiled-function addresses are valid only in the process that looked them "
+                "up: look them up again in the other process (flotilla.engine.loop.kernels_for)")
+
+
+def address_of(function, argtypes, returns_nothing: bool = False) -> Address:
     """(address, key) of the compiled overload of ``function`` (a Numba dispatcher) for the
     Numba types ``argtypes``, compiling it or loading it from the cache first: what
     :func:`call_at` (or, with ``returns_nothing``, :func:`call_void_at`) needs to call it.
@@ -45,7 +80,11 @@ def address_of(function, argtypes, returns_nothing: bool = False) -> tuple[int, 
     address = cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
     if not address:
         raise RuntimeError(f"no compiled code of {function.py_func.__qualname__} for {argtypes}")
-    return address, signature_key(argtypes)
+    return Address(address, signature_key(_name(function), argtypes, cres.signature.return_type))
+
+
+def _name(function) -> str:
+    return f"{function.py_func.__module__}.{function.py_func.__qualname__}"
 
 
 def return_type(function, argtypes):
@@ -60,7 +99,7 @@ def _typing(function, address, key, args, restype):
     """(signature, codegen) of a call of ``function`` through ``address`` with ``args`` (a
     tuple type) returning ``restype``."""
     argtypes = tuple(types.unliteral(t) for t in args)
-    expected = signature_key(argtypes)
+    expected = signature_key(_name(function.dispatcher), argtypes, restype)
     message = (f"flotilla: the address given for {function.dispatcher.py_func.__qualname__} is "
                f"not that of its overload for {argtypes}",)
 
@@ -108,4 +147,5 @@ def call_void_at(typingctx, function, address, key, args):
     return _typing(function, address, key, args, types.none)
 
 
-__all__ = ["call_at", "call_void_at", "address_of", "return_type", "signature_key"]
+__all__ = ["call_at", "call_void_at", "address_of", "Address", "NOT_PORTABLE", "return_type",
+           "signature_key"]

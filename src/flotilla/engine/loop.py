@@ -36,7 +36,7 @@ from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LE
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
 from . import warmup
-from .calls import address_of, call_void_at
+from .calls import NOT_PORTABLE, address_of, call_void_at
 from .step import SUBSTEPS, VECTOR, advance, evaluate, new_work, step_signatures
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
@@ -53,6 +53,9 @@ class Kernels(NamedTuple):
     advance_key: int
     evaluate: int
     evaluate_key: int
+
+    def __reduce__(self):
+        raise TypeError(NOT_PORTABLE)
 
 
 _KERNELS: dict = {}
@@ -78,12 +81,12 @@ def kernels_for(ep, w=None, mon=None) -> Kernels:
                 run_chunk.compile((VECTOR, types.int64, types.int64, types.float64,
                                    types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
             ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
-        except BaseException:
+            if helper is not None:
+                helper.wait()
+        except BaseException:  # an error or an interrupt here: the helper stops too
             if helper is not None:
                 helper.stop()
             raise
-        if helper is not None:
-            helper.wait()
         got = Kernels(*address_of(advance, adv, returns_nothing=True), *ev_at)
         _KERNELS[ep_type] = got
     return got
@@ -402,6 +405,7 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
     then unused): the samples, monitors and metrics equal those of a run that never stopped.
     """
     start = _time.perf_counter()
+    dt = float(dt)  # the step is compiled for a float time (an int dt would type t as int64)
     n_total = int(round(duration / dt))
     save_every = max(1, int(round(save_interval / dt)))
     records: list = []

@@ -15,6 +15,7 @@ wall is also ``left_funnel``.
 
 from __future__ import annotations
 
+import threading
 import time as _time
 from typing import Callable, NamedTuple
 
@@ -47,7 +48,8 @@ BOUNDARY_MARGIN = 0.02
 class Kernels(NamedTuple):
     """The addresses (and keys) of the step's compiled functions for one type of
     :class:`~flotilla.engine.layout.EngineParams`, which :func:`run_chunk` calls through
-    :func:`flotilla.engine.calls.call_at`: :func:`kernels_for`. Valid in this process only."""
+    :func:`flotilla.engine.calls.call_void_at`: :func:`kernels_for`. Valid in this process
+    only (it refuses to be pickled)."""
 
     advance: int
     advance_key: int
@@ -60,6 +62,7 @@ class Kernels(NamedTuple):
 
 _KERNELS: dict = {}
 _KERNELS_TYPE = typeof(Kernels(0, 0, 0, 0))
+_KERNELS_LOCK = threading.Lock()  # threads of a study look up at once: one helper, not two
 
 
 def kernels_for(ep, w=None, mon=None) -> Kernels:
@@ -73,22 +76,29 @@ def kernels_for(ep, w=None, mon=None) -> Kernels:
     (:mod:`flotilla.engine.warmup`)."""
     ep_type = typeof(ep)
     got = _KERNELS.get(ep_type)
-    if got is None:
-        adv, ev = step_signatures(ep_type)
-        helper = warmup.start_step(ep, advance, adv)
-        try:
-            if helper is not None and w is not None and mon is not None:
-                run_chunk.compile((VECTOR, types.int64, types.int64, types.float64,
-                                   types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
-            ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
-            if helper is not None:
-                helper.wait()
-        except BaseException:  # an error or an interrupt here: the helper stops too
-            if helper is not None:
-                helper.stop()
-            raise
-        got = Kernels(*address_of(advance, adv, returns_nothing=True), *ev_at)
-        _KERNELS[ep_type] = got
+    if got is not None:
+        return got
+    with _KERNELS_LOCK:
+        return _KERNELS.get(ep_type) or _look_up(ep, ep_type, w, mon)
+
+
+def _look_up(ep, ep_type, w, mon) -> Kernels:
+    """:func:`kernels_for` the first time for ``ep_type``."""
+    adv, ev = step_signatures(ep_type)
+    helper = warmup.start_step(ep, advance, adv)
+    try:
+        if helper is not None and w is not None and mon is not None:
+            run_chunk.compile((VECTOR, types.int64, types.int64, types.float64,
+                               types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
+        ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
+        if helper is not None:
+            helper.wait()
+    except BaseException:  # an error or an interrupt here: the helper stops too
+        if helper is not None:
+            helper.stop()
+        raise
+    got = Kernels(*address_of(advance, adv, returns_nothing=True), *ev_at)
+    _KERNELS[ep_type] = got
     return got
 
 

@@ -7,8 +7,8 @@ level of callers above it. The loop (:func:`flotilla.engine.loop.run_chunk`) sit
 step (:func:`~flotilla.engine.step.advance`, :func:`~flotilla.engine.step.evaluate`), which
 hold nearly all the engine's code: linked, the loop's module alone took a quarter of a cold
 compile. :func:`call_at` calls such a function through an address handed in at run time
-instead, so the caller's module holds only a declaration of it (the callee is still compiled,
-once, in its own module and cache file).
+instead, so the caller's module holds none of its code, not even its name (the callee is
+still compiled, once, in its own module and cache file).
 
 The address comes from :func:`address_of` in the same process (it is not valid in another),
 with a key computed from the function's name, argument types and return type on both sides;

@@ -39,11 +39,12 @@ from numba import njit, typeof, types
 from .errors import ArgumentError, FailureEvent, ScenarioError
 from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
-from .engine.calls import address_of, call_at, return_type
-from .engine.layout import OK, Monitor, Record, new_monitor, prepare, unpack
+from .engine.calls import Address, address_of, call_at, return_type
+from .engine.layout import OK, Monitor, Record, copy_into, new_monitor, prepare, unpack
 from .engine.loop import (RawRun, failure_event, initial_record, initial_state, kernels_for,
                           run_chunk)
 from .engine.monitors import extend_runs
+from .engine.step import VECTOR
 
 #: Scalar metrics that make up the columns of ``metrics.csv`` (besides scenario, seed and the
 #: failure fields); list-valued metrics stay in ``metrics.json``.
@@ -111,43 +112,26 @@ def _at(stacked: NamedTuple, b: int) -> NamedTuple:
     return type(stacked)(*[f[b] for f in stacked])
 
 
-@njit(cache=True, _nrt=False)
-def copy_vector(dst, src):
-    """dst[:] = src (1-d, same length) as a plain loop: Numba's slice assignment compiles a
-    general broadcasting copy with an overlap check (6 s of compile time for a sample's
-    copy)."""
-    for a in range(src.shape[0]):
-        dst[a] = src[a]
-
-
-@njit(cache=True, _nrt=False)
-def copy_matrix(dst, src):
-    """dst[:] = src (2-d, same shape), as :func:`copy_vector`."""
-    for a in range(src.shape[0]):
-        for c in range(src.shape[1]):
-            dst[a, c] = src[a, c]
-
-
 @njit(cache=True, _nrt=True)
 def copy_sample(rec, b, j, r, i):
     """rec[b, j] = r[i] for every field of a Record (rec has the scenario axis)."""
     rec.time[b, j] = r.time[i]
     rec.funnel[b, j] = r.funnel[i]
-    copy_matrix(rec.pose[b, j], r.pose[i])
-    copy_matrix(rec.velocity[b, j], r.velocity[i])
-    copy_matrix(rec.desired_pose[b, j], r.desired_pose[i])
-    copy_matrix(rec.tracking_error[b, j], r.tracking_error[i])
-    copy_matrix(rec.control[b, j], r.control[i])
-    copy_matrix(rec.virtual_control[b, j], r.virtual_control[i])
-    copy_matrix(rec.vsp_position[b, j], r.vsp_position[i])
-    copy_matrix(rec.vsp_velocity[b, j], r.vsp_velocity[i])
-    copy_matrix(rec.f[b, j], r.f[i])
-    copy_matrix(rec.f_estimate[b, j], r.f_estimate[i])
-    copy_matrix(rec.prediction_error[b, j], r.prediction_error[i])
-    copy_vector(rec.weight_norm[b, j], r.weight_norm[i])
-    copy_matrix(rec.integrals[b, j], r.integrals[i])
-    copy_matrix(rec.applied_control[b, j], r.applied_control[i])
-    copy_matrix(rec.measured_pose[b, j], r.measured_pose[i])
+    copy_into(rec.pose[b, j], r.pose[i])
+    copy_into(rec.velocity[b, j], r.velocity[i])
+    copy_into(rec.desired_pose[b, j], r.desired_pose[i])
+    copy_into(rec.tracking_error[b, j], r.tracking_error[i])
+    copy_into(rec.control[b, j], r.control[i])
+    copy_into(rec.virtual_control[b, j], r.virtual_control[i])
+    copy_into(rec.vsp_position[b, j], r.vsp_position[i])
+    copy_into(rec.vsp_velocity[b, j], r.vsp_velocity[i])
+    copy_into(rec.f[b, j], r.f[i])
+    copy_into(rec.f_estimate[b, j], r.f_estimate[i])
+    copy_into(rec.prediction_error[b, j], r.prediction_error[i])
+    copy_into(rec.weight_norm[b, j], r.weight_norm[i])
+    copy_into(rec.integrals[b, j], r.integrals[i])
+    copy_into(rec.applied_control[b, j], r.applied_control[i])
+    copy_into(rec.measured_pose[b, j], r.measured_pose[i])
 
 
 @njit(cache=True, _nrt=True)
@@ -156,9 +140,9 @@ def absorb(b, k0, save_every, x, done, c, a, ax, t_ev, act, r, X, steps, code, a
     """Write what one chunk of scenario b returned (state, step count, the chunk's obstacle
     flags, the samples on the save grid, the event) into the batch arrays."""
     cap = rec.time.shape[1]
-    copy_vector(X[b], x)
+    copy_into(X[b], x)
     steps[b] = k0 + done
-    copy_vector(active[b, :done], act)
+    copy_into(active[b, :done], act)
     m = (k0 + done) // save_every - k0 // save_every  # grid samples in (k0, k0 + done]
     j0 = n_saved[b]
     for i in range(min(m, cap - j0)):
@@ -202,15 +186,15 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
 # Seeds, threads
 # ---------------------------------------------------------------------------------------------
 
-def chunk_runner(ep, W, M, kernels) -> tuple[int, int]:
+def chunk_runner(ep, W, M, kernels) -> Address:
     """(address, key) of :func:`~flotilla.engine.loop.run_chunk` for the types
     :func:`run_batch_chunk` calls it with (ep: EngineParams; W, M: the stacked Watch and
     Monitor; kernels: ep's Kernels). Valid in this process only."""
     i64, f64 = types.int64, types.float64
     watch = return_type(watch_at, (typeof(W), i64))
     monitor = return_type(monitor_at, (typeof(M), i64))
-    return address_of(run_chunk, (types.Array(f64, 1, "C"), i64, i64, f64, i64, typeof(ep),
-                                  watch, monitor, typeof(kernels)))
+    return address_of(run_chunk, (VECTOR, i64, i64, f64, i64, typeof(ep), watch, monitor,
+                                  typeof(kernels)))
 
 
 def with_seed(scenario: Scenario, seed: int) -> Scenario:

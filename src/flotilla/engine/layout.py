@@ -45,7 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..vmath import jit, jit_alloc, jit_stage, view
+from ..vmath import flat, jit, jit_alloc, jit_stage, view
 
 
 class State(NamedTuple):
@@ -124,6 +124,17 @@ def empty_state(n, n_rbf):
     """A zero flat vector and its :class:`State` views."""
     x = np.zeros(state_size(n, n_rbf))
     return x, unpack(x, n, n_rbf)
+
+
+@jit
+def copy_into(dst, src):
+    """dst[...] = src for two C-contiguous arrays of the same shape, as one loop over their
+    flat views (vmath.flat). Numba compiles a slice assignment as a general broadcasting copy
+    with an overlap check (a batch's copy of one sample took 6 s of compile time that way),
+    and without reference counting it cannot compile one at all."""
+    d, s = flat(dst), flat(src)
+    for k in range(s.shape[0]):
+        d[k] = s[k]
 
 
 @jit
@@ -495,7 +506,7 @@ def _slot_fields(p, f64):
             float(p.safety_robust), bool(p.safety_prediction == 1))
 
 
-__all__ = ["State", "writable", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
+__all__ = ["State", "writable", "copy_into", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
            "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "COLLISION",
            "KIND_NAMES", "COLLISION_CAPACITY",

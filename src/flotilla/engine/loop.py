@@ -32,8 +32,8 @@ from ..errors import FailureEvent
 from ..params import Params, Watch
 from ..vmath import jit, jit_alloc, jit_inner, jit_stage, jit_sum
 from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
-                     VSP_STALLED, Monitor, Record, concat_records, empty_state, new_monitor,
-                     new_record, prepare, truncate, unpack)
+                     VSP_STALLED, Monitor, Record, concat_records, copy_into, empty_state,
+                     new_monitor, new_record, prepare, truncate, unpack)
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
 from . import warmup
@@ -181,8 +181,7 @@ def diagnose(t, x, x_new, dt, ep, w, mon, ws, kernels, xs, xn):
     :func:`chunk_loop`, its one caller."""
     n = ep.slot_offset.shape[1]
     h = dt / SUBSTEPS
-    for i in range(x.size):  # (a slice assignment needs reference counting)
-        xs[i] = x[i]
+    copy_into(xs, x)
     step_evaluate(kernels, t, xs, ep, ws)
     for sub in range(SUBSTEPS):
         t0 = t + sub * h

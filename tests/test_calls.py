@@ -81,7 +81,7 @@ def test_named_tuples_are_keyed_with_their_field_names():
 def test_addresses_refuse_to_be_pickled():
     address = address_of(_callee, (_VEC, _VEC, _SCALE))
     assert isinstance(address, Address)
-    for value in (address, Kernels(1, 2, 3, 4)):
+    for value in (address, Kernels(address, address, address)):
         with pytest.raises(TypeError, match="only in the process"):
             pickle.dumps(value)
 
@@ -105,6 +105,28 @@ def test_the_engine_step_through_its_kernels_is_the_one_the_loop_runs(short_pape
     assert np.isfinite(x1).all()
     x2 = np.full_like(x, np.nan)
     with pytest.raises(RuntimeError, match="advance"):
-        advance_at(Kernels(k.advance, k.advance_key ^ 1, k.evaluate, k.evaluate_key), 0.0, x,
+        advance_at(k._replace(advance=Address(k.advance.address, k.advance.key ^ 1)), 0.0, x,
                    x2, 0.01, 0.01, ws.wc, ep, ws)
     assert np.isnan(x2).all()
+
+
+def test_the_loop_through_its_address_is_shared_and_checked(short_paper):
+    """run_chunk calls chunk_loop through kernels.loop: a single run and a batch's wrapper
+    (the Watch and Monitor types of batch.member_types) share one compiled loop, and a wrong
+    key stops the chunk before it runs."""
+    from flotilla.batch import member_types, stack_watch
+    from flotilla.engine.layout import Monitor, new_monitor
+    from flotilla.engine.loop import kernels_of, run_chunk
+
+    p, w = short_paper.params()
+    ep = prepare(p)
+    mon = new_monitor(p.offsets.shape[0], p.obstacles.shape[0])
+    k = kernels_for(ep, w, mon)
+    M = Monitor(*[np.stack([f]) for f in mon])
+    assert kernels_of(ep, *member_types(stack_watch([w]), M)) is k
+    x = initial_state(p, **short_paper.initial())
+    done = run_chunk(x, 0, 3, 0.01, 1, ep, w, mon, k)
+    assert done[1] == 3 and np.isfinite(done[0]).all()
+    bad = k._replace(loop=Address(k.loop.address, k.loop.key ^ 1))
+    with pytest.raises(RuntimeError, match="chunk_loop"):
+        run_chunk(x, 0, 3, 0.01, 1, ep, w, mon, bad)

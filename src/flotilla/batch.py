@@ -41,7 +41,7 @@ from .params import Params, Watch
 from .scenario import Scenario, from_dict, load_scenario
 from .engine.calls import Address, address_of, call_at, return_type
 from .engine.layout import OK, Monitor, Record, copy_into, new_monitor, prepare, unpack
-from .engine.loop import (RawRun, failure_event, initial_record, initial_state, kernels_for,
+from .engine.loop import (RawRun, failure_event, initial_record, initial_state, kernels_of,
                           run_chunk)
 from .engine.monitors import extend_runs
 from .engine.step import VECTOR
@@ -165,7 +165,7 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
     the state after step k0 + j + 1), and rec (a Record with arrays (B, n_grid, ...)) with
     n_saved (B,) samples each.
     ``ep`` is the scenario's :class:`~flotilla.engine.layout.EngineParams`, ``kernels`` its
-    :func:`~flotilla.engine.loop.kernels_for`, ``runner`` = :func:`chunk_runner`: run_chunk
+    :func:`~flotilla.engine.loop.kernels_of`, ``runner`` = :func:`chunk_runner`: run_chunk
     is called through its address (flotilla.engine.calls; linked, this wrapper compiled the
     whole engine again, 21-30 s). Only samples on the
     save grid (step index a multiple of save_every) are kept; the extra last-good-state sample
@@ -186,14 +186,20 @@ def run_batch_chunk(b, X, steps, n_steps, n_total, dt, save_every, W, M, code, a
 # Seeds, threads
 # ---------------------------------------------------------------------------------------------
 
+def member_types(W, M):
+    """The Numba types of the Watch and the Monitor of one scenario as :func:`run_batch_chunk`
+    hands them to run_chunk (:func:`watch_at`, :func:`monitor_at` of the stacked W, M)."""
+    i64 = types.int64
+    return (return_type(watch_at, (typeof(W), i64)), return_type(monitor_at, (typeof(M), i64)))
+
+
 def chunk_runner(ep, W, M, kernels) -> Address:
     """(address, key) of :func:`~flotilla.engine.loop.run_chunk` for the types
     :func:`run_batch_chunk` calls it with (ep: EngineParams; W, M: the stacked Watch and
-    Monitor; kernels: ep's Kernels). Valid in this process only."""
+    Monitor; kernels: :func:`~flotilla.engine.loop.kernels_of` (ep, *member_types(W, M))).
+    Valid in this process only."""
     i64, f64 = types.int64, types.float64
-    watch = return_type(watch_at, (typeof(W), i64))
-    monitor = return_type(monitor_at, (typeof(M), i64))
-    return address_of(run_chunk, (VECTOR, i64, i64, f64, i64, typeof(ep), watch, monitor,
+    return address_of(run_chunk, (VECTOR, i64, i64, f64, i64, typeof(ep), *member_types(W, M),
                                   typeof(kernels)))
 
 
@@ -658,10 +664,10 @@ def _start_batch(scs, pws, inis, n_total: int, dt: float, record: bool,
         initial_state(p, ini["pose"], ini["velocity"], ini["vsp_position"], ini["vsp_velocity"])
         for (p, _), ini in zip(pws, inis)]))
     EP = [prepare(p) for p, _ in pws]
-    KN = [kernels_for(ep) for ep in EP]
     k_obstacles = pws[0][0].obstacles.shape[0]
     M = Monitor(*[np.ascontiguousarray(np.stack(f)) for f in
                   zip(*[new_monitor(n, k_obstacles) for _ in range(B)])])
+    KN = [kernels_of(ep, *member_types(W, M)) for ep in EP]
     rec = Record(*[np.full((B, n_grid) + getattr(r0, f).shape[1:], np.nan)
                    for r0 in [_empty_record(n)] for f in Record._fields])
     bs = _Batch(X, np.zeros(B, np.int64), W, M, np.zeros(B, np.int64), np.full(B, -1, np.int64),
@@ -828,5 +834,6 @@ def to_batch_dataset(rec: Record, n_saved, scs: list[Scenario], seeds, metrics: 
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-__all__ = ["simulate_batch", "resume_batch", "BatchResult", "with_seed", "parse_seeds", "set_threads",
-           "stack_params", "stack_watch", "run_batch_chunk", "chunk_runner"]
+__all__ = ["simulate_batch", "resume_batch", "BatchResult", "with_seed", "parse_seeds",
+           "set_threads", "stack_params", "stack_watch", "run_batch_chunk", "chunk_runner",
+           "member_types"]

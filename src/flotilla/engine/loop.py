@@ -37,7 +37,7 @@ from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LE
 from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_nonfinite_agent,
                        observe)
 from . import warmup
-from .calls import NOT_PORTABLE, address_of, call_void_at
+from .calls import NOT_PORTABLE, Address, address_of, call_at, call_void_at, return_type
 from .step import SUBSTEPS, VECTOR, advance, evaluate, new_work, step_signatures
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
@@ -46,66 +46,83 @@ BOUNDARY_MARGIN = 0.02
 
 
 class Kernels(NamedTuple):
-    """The addresses (and keys) of the step's compiled functions for one type of
-    :class:`~flotilla.engine.layout.EngineParams`, which :func:`run_chunk` calls through
-    :func:`flotilla.engine.calls.call_void_at`: :func:`kernels_for`. Valid in this process
-    only (it refuses to be pickled)."""
+    """The compiled functions :func:`run_chunk` calls through their addresses
+    (:mod:`flotilla.engine.calls`), for one type of
+    :class:`~flotilla.engine.layout.EngineParams`, Watch and Monitor: :func:`kernels_for`.
+    Each field is an :class:`~flotilla.engine.calls.Address` (address, key). Valid in this
+    process only (it refuses to be pickled)."""
 
-    advance: int
-    advance_key: int
-    evaluate: int
-    evaluate_key: int
+    advance: Address  #: :func:`~flotilla.engine.step.advance`, one RK4 step
+    evaluate: Address  #: :func:`~flotilla.engine.step.evaluate`, the first stage at (t, x)
+    loop: Address  #: :func:`chunk_loop`, the loop over a chunk's steps
 
     def __reduce__(self):
         raise TypeError(NOT_PORTABLE)
 
 
-_KERNELS: dict = {}
-_KERNELS_TYPE = typeof(Kernels(0, 0, 0, 0))
+_STEPS: dict = {}  # type of EngineParams -> (advance, evaluate)
+_KERNELS: dict = {}  # (types of EngineParams, Watch, Monitor) -> Kernels
+_KERNELS_TYPE = typeof(Kernels(*[Address(0, 0)] * len(Kernels._fields)))
 _KERNELS_LOCK = threading.Lock()  # threads of a study look up at once: one helper, not two
 
 
 def kernels_for(ep, w=None, mon=None) -> Kernels:
-    """The :class:`Kernels` of ``ep`` (EngineParams) in this process: :func:`advance` and
-    :func:`evaluate` compiled (or loaded from the cache) for the types :func:`run_chunk` calls
-    them with, once per type of ``ep``.
+    """The :class:`Kernels` of ``ep`` (EngineParams), the run's Watch ``w`` and Monitor
+    ``mon`` in this process (those of a quiet Watch and an empty Monitor when not given: for
+    calls of the step alone, :func:`advance_at`), compiled or loaded from the cache once per
+    type: :func:`kernels_of`."""
+    w_type = typeof(w) if w is not None else _QUIET_WATCH_TYPE
+    mon_type = typeof(mon) if mon is not None else _MONITOR_TYPE
+    return kernels_of(ep, w_type, mon_type)
+
+
+def kernels_of(ep, w_type, mon_type) -> Kernels:
+    """:func:`kernels_for` given the Numba types of the Watch and the Monitor (those a batch's
+    wrapper hands :func:`run_chunk`).
 
     When the step is not cached, a helper process compiles :func:`advance` while this one
-    compiles, given the run's Watch ``w`` and Monitor ``mon``, :func:`run_chunk` for them,
-    then :func:`evaluate`, whose callees the helper has cached by then
-    (:mod:`flotilla.engine.warmup`)."""
-    ep_type = typeof(ep)
-    got = _KERNELS.get(ep_type)
+    compiles :func:`chunk_loop`, :func:`run_chunk` and then :func:`evaluate`, whose callees
+    the helper has cached by then (:mod:`flotilla.engine.warmup`)."""
+    key = (typeof(ep), w_type, mon_type)
+    got = _KERNELS.get(key)
     if got is not None:
         return got
     with _KERNELS_LOCK:
-        return _KERNELS.get(ep_type) or _look_up(ep, ep_type, w, mon)
+        return _KERNELS.get(key) or _look_up(ep, *key)
 
 
-def _look_up(ep, ep_type, w, mon) -> Kernels:
-    """:func:`kernels_for` the first time for ``ep_type``."""
+def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
+    """:func:`kernels_of` the first time for these types."""
     adv, ev = step_signatures(ep_type)
-    helper = warmup.start_step(ep, advance, adv)
+    f64, i64 = types.float64, types.int64
+    step = _STEPS.get(ep_type)
+    helper = warmup.start_step(ep, advance, adv) if step is None else None
     try:
-        if helper is not None and w is not None and mon is not None:
-            run_chunk.compile((VECTOR, types.int64, types.int64, types.float64,
-                               types.int64, ep_type, typeof(w), typeof(mon), _KERNELS_TYPE))
-        ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
+        loop = address_of(chunk_loop, (VECTOR, VECTOR, VECTOR, VECTOR, i64, i64, f64, i64,
+                                       ep_type, w_type, mon_type, adv[-1], _KERNELS_TYPE,
+                                       return_type(new_record, (i64, i64)),
+                                       types.boolean[::1]))
+        if helper is not None:
+            run_chunk.compile((VECTOR, i64, i64, f64, i64, ep_type, w_type, mon_type,
+                               _KERNELS_TYPE))
+        if step is None:
+            ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
         if helper is not None:
             helper.wait()
     except BaseException:  # an error or an interrupt here: the helper stops too
         if helper is not None:
             helper.stop()
         raise
-    got = Kernels(*address_of(advance, adv, returns_nothing=True), *ev_at)
-    _KERNELS[ep_type] = got
+    if step is None:
+        step = _STEPS[ep_type] = (address_of(advance, adv, returns_nothing=True), ev_at)
+    got = _KERNELS[(ep_type, w_type, mon_type)] = Kernels(*step, loop)
     return got
 
 
 @jit_stage
 def step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws):
     """:func:`~flotilla.engine.step.advance` (one RK4 step) through its address."""
-    call_void_at(advance, kernels.advance, kernels.advance_key,
+    call_void_at(advance, kernels.advance.address, kernels.advance.key,
                  (t, x, x_new, h, t_new, wc, ep, ws))
 
 
@@ -113,7 +130,7 @@ def step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws):
 def step_evaluate(kernels, t, x, ep, ws):
     """:func:`~flotilla.engine.step.evaluate` (the first stage at (t, x)) through its
     address."""
-    call_void_at(evaluate, kernels.evaluate, kernels.evaluate_key, (t, x, ep, ws))
+    call_void_at(evaluate, kernels.evaluate.address, kernels.evaluate.key, (t, x, ep, ws))
 
 
 @jit
@@ -219,7 +236,9 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon, kernels):
 
     It allocates the chunk's buffers and hands them to :func:`chunk_loop`, which runs
     without reference counting (here every use of an array of the work tuple would count
-    references: the function was a third of its module's compile time).
+    references: the function was a third of its module's compile time), through its
+    address (linked, the loop was compiled a second time in this module: 6-7 s of a cold
+    start).
     """
     n = ep.slot_offset.shape[1]
     ws = new_work(ep, dt)
@@ -231,8 +250,9 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon, kernels):
     active = np.zeros(max(n_steps, 1), np.bool_)
     xa = x.copy()
     xb, xs, xn = np.empty_like(x), np.empty_like(x), np.empty_like(x)
-    steps, code, agent, axis, t_event, jj, swapped, n_active = chunk_loop(
-        xa, xb, xs, xn, k0, n_steps, dt, save_every, ep, w, mon, ws, kernels, rec, active)
+    steps, code, agent, axis, t_event, jj, swapped, n_active = call_at(
+        chunk_loop, kernels.loop.address, kernels.loop.key,
+        (xa, xb, xs, xn, k0, n_steps, dt, save_every, ep, w, mon, ws, kernels, rec, active))
     return (xb if swapped else xa, steps, code, agent, axis, t_event, active[:n_active],
             truncate(rec, jj))
 
@@ -301,6 +321,10 @@ def observe_state(k, dt, x, ep, w, mon):
 def _quiet_watch():
     """A Watch that never fires (for evaluating a state outside a run)."""
     return Watch(0.0, 1.0, False, 0.0, 0.0, np.full(3, -np.inf), np.full(3, np.inf))
+
+
+_QUIET_WATCH_TYPE = typeof(_quiet_watch())
+_MONITOR_TYPE = typeof(new_monitor(1, 0))
 
 
 def initial_state(p: Params, pose, velocity, vsp_position, vsp_velocity) -> np.ndarray:
@@ -469,6 +493,6 @@ def integrate(p: Params, w: Watch, x0: np.ndarray, dt: float, duration: float,
                   x, integrals, interrupted, p, saved)
 
 
-__all__ = ["integrate", "initial_state", "run_chunk", "Kernels", "kernels_for", "advance_at",
-           "evaluate_at", "initial_record", "observe_state",
+__all__ = ["integrate", "initial_state", "run_chunk", "Kernels", "kernels_for", "kernels_of",
+           "advance_at", "evaluate_at", "initial_record", "observe_state",
            "failure_event", "RawRun", "Snapshot", "BOUNDARY_MARGIN"]

@@ -100,6 +100,33 @@ def same_bits(a, b):
         np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b)))
 
 
+@cjit
+def _conversions(k, n):
+    """(int64(k) from vmath._int_bits's low bits, float64(n) by vmath._float_of)."""
+    ki = np.empty(k.shape[0], np.int64)
+    nf = np.empty(n.shape[0])
+    for i in range(k.shape[0]):
+        ki[i] = vm._int_bits(k[i])
+    for i in range(n.shape[0]):
+        nf[i] = vm._float_of(n[i])
+    return ki, nf
+
+
+def test_conversions_without_conversion_instructions_are_exact():
+    """_int_bits keeps k's two's-complement low bits (what exp's exponent field, expm1's and
+    cos_sin's quadrant use), _float_of is float(n): exact for every integer |k|, |n| < 2^51,
+    checked at random and at the ends."""
+    rng = np.random.default_rng(7)
+    ints = np.concatenate([rng.integers(-2 ** 51 + 1, 2 ** 51, 100_000), np.arange(-3000, 3000),
+                           [2 ** 51 - 1, -2 ** 51 + 1, 0]]).astype(np.int64)
+    ki, nf = _conversions(ints.astype(np.float64), ints)
+    low = np.int64(2 ** 51 - 1)
+    assert np.array_equal(ki & low, ints & low)
+    assert np.array_equal(nf, ints.astype(np.float64))
+    assert np.array_equal(ki - ints, np.full(ints.shape, 0x4338000000000000))
+    assert np.array_equal((ki[-6003:-3] + 1022) << 52, (ints[-6003:-3] + 1022) << 52)
+
+
 # ---------------------------------------------------------------------------------------------
 # exp, expm1
 # ---------------------------------------------------------------------------------------------

@@ -169,9 +169,25 @@ _LN2_LO = 1.90821492927058770002e-10
 _LOG2E = 1.4426950408889634
 _SQRT2 = 1.4142135623730951
 _ROUND = 6755399441055744.0  # 1.5 * 2^52: (x + _ROUND) - _ROUND rounds x to an integer
+_MAGIC = 0x4338000000000000  # the bits of _ROUND
 _EXP_HI = 709.0  # above: 2^k split in two factors (k = 1023, 1024) or inf
 _EXP_OVER = 709.782712893384  # ln(DBL_MAX)
 _EXP_UNDER = -707.7  # below: 0 (k would reach the subnormal range)
+
+
+@_inline
+def _int_bits(k):
+    """The integer-valued float k (|k| < 2^51) as an int64 whose low 51 bits are those of k in
+    two's complement: the bits of k + 1.5 2^52 (exact), _MAGIC + k.
+    AVX2 has no vector conversion between float64 and int64; this is one addition."""
+    return _bits(k + _ROUND)
+
+
+@_inline
+def _float_of(n):
+    """The float64 of the int64 n (|n| < 2^51) without a conversion instruction:
+    (1.5 2^52 + n) - 1.5 2^52, both exact."""
+    return _from_bits(n + _MAGIC) - _ROUND
 
 
 @_inline
@@ -205,9 +221,9 @@ def exp(x):
     xc = min(max(x, _EXP_UNDER), _EXP_OVER)  # NaN handled by the last select
     k, r = _reduce(xc)
     er = 1.0 + (r + _exp_poly(r))
-    ki = np.int64(k)
-    # 2^k as 2^(k - 1) * 2, so that k = 1024 (x in (709.09, 709.78]) stays finite.
-    y = (er * _from_bits((ki + 1022) << 52)) * 2.0
+    # 2^k as 2^(k - 1) * 2, so that k = 1024 (x in (709.09, 709.78]) stays finite. The shift
+    # by 52 keeps the low 12 bits of k + 1022, in [1, 2046]: the exponent field of 2^(k - 1).
+    y = (er * _from_bits((_int_bits(k) + 1022) << 52)) * 2.0
     y = y if x <= _EXP_OVER else np.inf
     y = y if x >= _EXP_UNDER else 0.0
     return y if x == x else x
@@ -218,7 +234,7 @@ def expm1(x):
     """e^x - 1 for 0 <= x <= 44 (module table; used by :func:`tanh`)."""
     k, r = _reduce(x)
     p = r + _exp_poly(r)  # e^r - 1
-    two_k = _from_bits((np.int64(k) + 1023) << 52)
+    two_k = _from_bits((_int_bits(k) + 1023) << 52)
     return two_k * p + (two_k - 1.0)
 
 
@@ -232,7 +248,7 @@ def log(x):
     m = _from_bits((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # [1, 2)
     big = m > _SQRT2
     m = m * 0.5 if big else m
-    ef = np.float64(e + 1 if big else e)
+    ef = _float_of(e + 1 if big else e)
     s = (m - 1.0) / (m + 1.0)
     s2 = s * s
     p = 1.0 / 21.0
@@ -347,7 +363,7 @@ def cos_sin(x, c, s):
         r2 = r * r
         sr = _sin_poly(r, r2)
         cr = _cos_poly(r2)
-        q = np.int64(k) & 3
+        q = _int_bits(k) & 3  # k mod 4 (_MAGIC is a multiple of 4)
         swap = (q & 1) == 1
         sv = cr if swap else sr
         cv = sr if swap else cr

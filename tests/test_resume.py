@@ -243,7 +243,8 @@ def test_sigkill_at_ten_random_moments_loses_nothing_flushed(tmp_path, reference
     """Kill a real `flotilla run` with SIGKILL at 10 random moments: every time the folder
     loads (with a warning, status killed) and holds at least the samples of the part files
     present before the kill; `flotilla run --resume` then ends with the uninterrupted
-    result, bit for bit."""
+    result, bit for bit. The resumes run the command in this process (``cli.main``, warm:
+    ten new processes cost 20-30 s here); the next tests resume in a new process."""
     rng = np.random.default_rng(2026)
     delays = rng.uniform(0.0, 0.6, 10)
     killed = 0
@@ -261,8 +262,7 @@ def test_sigkill_at_ten_random_moments_loses_nothing_flushed(tmp_path, reference
             assert any("did not finish" in w for w in said)
             ref = flotilla.load(reference)
             np.testing.assert_array_equal(ds.position.values, ref.position.values[:ds.time.size])
-        done = resume(out)
-        assert done.returncode == 0, done.stderr.decode()[-2000:]
+        assert main(["run", "--resume", str(out), "--quiet"]) == 0
         assert differences(reference, out) == []
     assert killed >= 8  # the delays fall inside the run
 

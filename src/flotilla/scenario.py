@@ -72,7 +72,7 @@ class Key:
         rng = self.range_text()
         if self.kind == "vec":
             what = "numbers (inf: none)" if self.inf_ok else "finite numbers"
-            rows = f", or one such row per agent" if self.per_agent else ""
+            rows = ", or one such row per agent" if self.per_agent else ""
             return f"an array of {self.length} {what}" + (f", each {rng}" if rng else "") + rows
         if self.kind == "ints":
             return f"an array of {self.length} integers" + (f", each {rng}" if rng else "")

@@ -136,7 +136,6 @@ def fig02_trajectories(results, agent: int = 1, method: str | None = None,
     runs = c.as_runs(results)
     method, ds = c.main_run(runs, method)
     c.check_agent(ds, agent)
-    from matplotlib.patches import Circle
 
     with c.style():
         fig, axes = c.new_figure(c.PAGE_WIDTH, 3.3)

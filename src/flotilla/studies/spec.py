@@ -19,7 +19,6 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from ..errors import ArgumentError, FlotillaError, ScenarioError
 from ..params import METHODS

@@ -97,6 +97,40 @@ def test_the_step_runs_without_reference_counting():
         assert d[f"flotilla.{name}"].targetoptions["_nrt"] is True, name
 
 
+def test_only_the_loops_chunk_releases_the_gil_and_runs_in_threads_in_parallel(tmp_path):
+    """run_chunk is the one function Python calls for long: it releases the GIL (and the
+    batch's wrapper, which threads call). Two streamed runs in two threads give what they give
+    alone (their result.nc files are written one at a time: files.HDF5_LOCK)."""
+    import threading
+
+    import flotilla
+    from killing import differences
+
+    d = _dispatchers()
+    released = sorted(n for n, f in d.items() if f.targetoptions.get("nogil"))
+    assert released == ["flotilla.batch.run_batch_chunk", "flotilla.engine.loop.run_chunk"]
+    s = flotilla.load_scenario("paper").with_value("simulation.duration", 3.0)
+    methods = ("CNL-FC", "NNL")
+    for m in methods:
+        flotilla.simulate(s, method=m, out=tmp_path / "alone" / m)
+    errors = []
+
+    def run(m):
+        try:
+            flotilla.simulate(s, method=m, out=tmp_path / "threads" / m, chunk_steps=50)
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(m,)) for m in methods]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    for m in methods:
+        assert differences(tmp_path / "alone" / m, tmp_path / "threads" / m) == []
+
+
 def _returned_names(fn):
     """Names a function's return statements can hand back as they are: a bare name, the
     branches of ``a if c else b`` and the items of a returned tuple."""

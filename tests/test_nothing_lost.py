@@ -71,8 +71,9 @@ def _signal_after_first_progress(monkeypatch, signum):
 
 def test_paper_interrupted_keeps_the_method_it_was_in_and_skips_the_rest(tmp_path, capsys,
                                                                          monkeypatch):
+    """--threads 1: the methods one after another; a signal stops the one running."""
     sent = _signal_after_first_progress(monkeypatch, signal.SIGTERM)
-    assert main(["paper", "--duration", "30", "--out", str(tmp_path)]) == 143
+    assert main(["paper", "--duration", "30", "--out", str(tmp_path), "--threads", "1"]) == 143
     assert sent == [20.0]  # after the first chunk of 2000 steps
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == ("flotilla: interrupted by SIGTERM during CNL-FC at t = 20 s (saved, "
@@ -82,6 +83,45 @@ def test_paper_interrupted_keeps_the_method_it_was_in_and_skips_the_rest(tmp_pat
     assert m["status"] == "interrupted" and m["simulated_time"] == 20.0
     assert float(flotilla.load(tmp_path / "CNL-FC").time[-1]) == pytest.approx(20.0)
     assert not (tmp_path / "CNL").exists() and not (tmp_path / "NNL").exists()
+
+
+def test_paper_methods_in_threads_are_interrupted_together(tmp_path, capsys, monkeypatch):
+    """--threads 3: the three methods at once under one progress bar; a signal stops every
+    run at its next chunk, each saved (interrupted, or completed if it had reached its end)
+    and loadable, and the line names each with the time it reached."""
+    sent = _signal_after_first_progress(monkeypatch, signal.SIGTERM)
+    assert main(["paper", "--duration", "40", "--out", str(tmp_path), "--threads", "3"]) == 143
+    assert len(sent) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    statuses = {}
+    for method in flotilla.METHODS:
+        m = json.loads((tmp_path / method / "metrics.json").read_text())
+        statuses[method] = m["status"]
+        assert m["status"] in ("interrupted", "completed")
+        assert flotilla.load(tmp_path / method).time.size == m["saved_samples"]
+    stopped = [m for m in flotilla.METHODS if statuses[m] == "interrupted"]
+    assert stopped, statuses
+    assert err[-1] == ("flotilla: interrupted by SIGTERM during " + ", ".join(
+        f"{m} at t = {json.loads((tmp_path / m / 'metrics.json').read_text())['simulated_time']:g}"
+        f" s" for m in stopped) + " (saved, status 'interrupted'); not run: none")
+    assert all(line.startswith("warning: paper ") for line in err[:-1])
+
+
+def test_paper_methods_in_threads_equal_one_after_another(tmp_path, capsys):
+    """The results of flotilla paper do not depend on --threads, bit for bit; the warnings
+    come in the methods' order either way."""
+    from killing import differences
+
+    runs = {}
+    for n in ("1", "3"):
+        assert main(["paper", "--duration", "12", "--out", str(tmp_path / n), "--threads", n,
+                     "--no-figures", "--quiet"]) == 0
+        runs[n] = [w for w in capsys.readouterr().err.splitlines() if w.startswith("warning")]
+    for method in flotilla.METHODS:
+        assert differences(tmp_path / "1" / method, tmp_path / "3" / method) == []
+    assert runs["1"] == runs["3"] and runs["1"]
+    assert main(["paper", "--out", str(tmp_path / "0"), "--threads", "0"]) == 2
+    assert "--threads = 0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],

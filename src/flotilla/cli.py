@@ -171,7 +171,7 @@ def _load(name: str, duration: float | None = None):
 
 def _run_one(scenario, method, out: Path, quiet: bool, stop=None, resume: bool = False):
     """Run (or, with ``resume``, go on with) one scenario streamed into the folder ``out``."""
-    from .results import resume as resume_run, simulate
+    from .results import resume as resume_run
 
     label = f"{scenario.name} {method or scenario.method}"
     update, close = _progress(quiet, scenario["simulation"]["duration"], label)
@@ -181,14 +181,23 @@ def _run_one(scenario, method, out: Path, quiet: bool, stop=None, resume: bool =
             result = resume_run(out, progress=_noticing(notice, update), stop=stop,
                                 scenario=scenario)
         else:
-            result = simulate(scenario, method=method, progress=_noticing(notice, update),
-                              stop=stop, out=out)
+            result = _simulate_one(scenario, method, out, stop, _noticing(notice, update))
     finally:
         notice.first()
         close()
+    _print_warnings(label, result)
+    return result
+
+
+def _simulate_one(scenario, method, out: Path, stop, progress):
+    from .results import simulate
+
+    return simulate(scenario, method=method, progress=progress, stop=stop, out=out)
+
+
+def _print_warnings(label: str, result) -> None:
     for w in result.metrics["warnings"]:
         print(f"warning: {label}: {w}", file=sys.stderr)
-    return result
 
 
 def cmd_check(args) -> int:
@@ -431,17 +440,12 @@ def cmd_paper(args) -> int:
         out / "figures" / f"fig{n:02d}.{fmt}" for n in FIGURES for fmt in ("png", "pdf")]),
         args.force)
     _check_room(out, scenario, len(METHODS), args.quiet)
-    results = {}
-    datasets = {}
-    failed = False
+    threads = _method_threads(args.method_threads)
     with StopRequest() as stop:
-        for method in METHODS:
-            if stop():  # the methods after an interrupted one are not started
-                break
-            result = _run_one(scenario, method, out / method, args.quiet, stop)
-            results[method] = result.metrics
-            datasets[method] = result.dataset
-            failed |= result.failure is not None
+        runs = _run_methods(scenario, out, args.quiet, stop, threads)
+    results = {method: result.metrics for method, result in runs.items()}
+    datasets = {method: result.dataset for method, result in runs.items()}
+    failed = any(result.failure is not None for result in runs.values())
     figures = ()
     if stop.signum is None:  # an interrupted paper run stops without figures or report
         figures, note = ((), "Figures not written (--no-figures); flotilla plot on this "
@@ -456,17 +460,106 @@ def cmd_paper(args) -> int:
           f"{scenario.n_agents} agents; results in {out}/<method>/")
     print(metrics_table(results))
     if stop.signum is not None:
-        last = list(results)[-1]
-        skipped = [m for m in METHODS if m not in results]
-        print(f"flotilla: interrupted by {stop.name} during {last} at t = "
-              f"{results[last]['simulated_time']:g} s (saved, status "
-              f"{results[last]['status']!r}); not run: {', '.join(skipped) or 'none'}",
-              file=sys.stderr)
+        print(_interrupted_line(stop.name, results), file=sys.stderr)
         return stop.exit_code
     if not args.quiet:
         print(f"report: {out / 'report.md'}" + (f"; figures: {out / 'figures'}/" if figures
                                                  else ""))
     return EXIT_FAILED if failed and args.strict else EXIT_OK
+
+
+def _method_threads(threads: int | None) -> int:
+    """How many of flotilla paper's methods run at once: ``threads`` (>= 1), else Numba's
+    thread count (NUMBA_NUM_THREADS, else the CPU cores); at most one per method."""
+    if threads is None:
+        import numba
+
+        threads = numba.get_num_threads()
+    elif threads < 1:
+        raise ArgumentError("--threads", threads, "an integer >= 1 (1: the methods one after "
+                            "another)")
+    return min(threads, len(METHODS))
+
+
+def _run_methods(scenario, out: Path, quiet: bool, stop, threads: int) -> dict:
+    """Each method of METHODS streamed into ``out/<method>`` (method -> Result, in METHODS
+    order). ``threads`` = 1: one after another, and a method is not started once ``stop()``
+    is true. More: that many at once in threads (the compiled loop releases the GIL), one
+    progress bar over all, each run's warnings printed when all have ended; a method not yet
+    started when ``stop()`` is true is not started, and an exception in one run stops the
+    others at their next chunk (saved as interrupted). The results do not depend on it."""
+    if threads == 1:
+        runs = {}
+        for method in METHODS:
+            if stop():
+                break
+            runs[method] = _run_one(scenario, method, out / method, quiet, stop)
+        return runs
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    failed = threading.Event()
+    halt = lambda: stop() or failed.is_set()  # noqa: E731
+    update, close = _progress(quiet, scenario["simulation"]["duration"] * len(METHODS),
+                              f"{scenario.name} {', '.join(METHODS)}")
+    parts = _SharedProgress(update, len(METHODS))
+    notice = _CompileNotice(quiet)
+
+    def task(k, method):
+        if halt():
+            return None
+        try:
+            return _simulate_one(scenario, method, out / method, halt,
+                                 _noticing(notice, parts.part(k)))
+        except BaseException:
+            failed.set()
+            raise
+
+    try:
+        with ThreadPoolExecutor(threads, thread_name_prefix="flotilla-paper") as pool:
+            futures = [pool.submit(task, k, method) for k, method in enumerate(METHODS)]
+            got = [future.result() for future in futures]
+    finally:
+        notice.first()
+        close()
+    runs = {method: result for method, result in zip(METHODS, got) if result is not None}
+    for method, result in runs.items():
+        _print_warnings(f"{scenario.name} {method}", result)
+    return runs
+
+
+class _SharedProgress:
+    """One progress callback over several runs at once: ``part(k)`` is run k's ``(t, T)``
+    callback; the bar shows the sum of their simulated times."""
+
+    def __init__(self, update, n: int):
+        import threading
+
+        self._update = update
+        self._t = [0.0] * n
+        self._lock = threading.Lock()
+
+    def part(self, k: int):
+        def call(t, _total):
+            if self._update is None:
+                return
+            with self._lock:
+                self._t[k] = t
+                self._update(sum(self._t), None)
+        return call
+
+
+def _interrupted_line(name: str, results: dict) -> str:
+    """flotilla paper's line after a signal: the methods it stopped (or the last one run), the
+    times they reached, and the methods not started."""
+    if not results:
+        return f"flotilla: interrupted by {name} before any method started; not run: " \
+               f"{', '.join(METHODS)}"
+    stopped = [m for m in results if results[m]["status"] == "interrupted"] or [list(results)[-1]]
+    during = ", ".join(f"{m} at t = {results[m]['simulated_time']:g} s" for m in stopped)
+    skipped = [m for m in METHODS if m not in results]
+    return (f"flotilla: interrupted by {name} during {during} (saved, status "
+            f"{results[stopped[-1]]['status']!r}); not run: {', '.join(skipped) or 'none'}")
 
 
 def _write_figures(runs: dict, out: Path):
@@ -778,6 +871,10 @@ def _add_paper_parser(sub) -> None:
     p.add_argument("--strict", action="store_true",
                    help="exit with code 3 if any method's run failed")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--threads", type=int, metavar="N", dest="method_threads",
+                   help="methods run at once, in threads (default NUMBA_NUM_THREADS, else the "
+                        "CPU cores; at most 3); 1: one after another, so that a signal stops "
+                        "the method running and the later ones are not started")
     p.add_argument("--no-figures", action="store_true",
                    help="write the results and report.md without figures")
     p.add_argument("--force", action="store_true",

@@ -270,9 +270,11 @@ def write_file(path, rec, scenario: Scenario, metrics: dict, version: str,
     chunked by ``chunk`` samples along it, so more samples can be appended."""
     import netCDF4
 
+    from .files import hdf5_lock
+
     data, coords, attrs = layout(rec, scenario, metrics, version)
     coords.update(flag_coordinates(coords))
-    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+    with hdf5_lock(), netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
         for dim, (_, values, _) in coords.items():
             nc.createDimension(dim, None if dim == "time" else len(values))
         for name, (dims, values, var_attrs) in {**data, **coords}.items():

@@ -5,9 +5,18 @@ file and its folder (a crash of the machine keeps it too)."""
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
+
+#: flotilla's own netCDF4 calls take it (:func:`hdf5_lock`): the HDF5 library under netCDF4 is
+#: not thread-safe, and netCDF4 releases the GIL in its calls, so runs streamed into folders
+#: from threads of one process (``flotilla paper``'s methods) crashed writing their files at
+#: the same moment.
+HDF5_LOCK = threading.RLock()
 
 
 def umask() -> int:
@@ -52,4 +61,18 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-__all__ = ["atomic_write", "fsync_dir", "umask"]
+__all__ = ["atomic_write", "fsync_dir", "umask", "HDF5_LOCK", "hdf5_lock"]
+
+
+@contextmanager
+def hdf5_lock():
+    """Hold :data:`HDF5_LOCK`, and xarray's lock for HDF5 as well when xarray is loaded (so a
+    read through xarray in another thread waits too); xarray is not imported for it."""
+    with HDF5_LOCK:
+        locks = sys.modules.get("xarray.backends.locks")
+        if locks is None:
+            yield
+            return
+        with locks.HDF5_LOCK:
+            yield
+

@@ -51,7 +51,7 @@ from .dataset import VARIABLES, record_values, to_dataset, write_file
 from .engine.layout import Monitor, Record
 from .engine.loop import Snapshot
 from .errors import CheckpointError, IncompleteRunWarning, ResultError
-from .files import atomic_write, fsync_dir
+from .files import atomic_write, fsync_dir, hdf5_lock
 from .params import Params
 
 PARTS = "parts"
@@ -452,7 +452,7 @@ def consolidate(out: Path, path: str, scenario, metrics: dict) -> None:
     chunk = max(1, -(-total // pieces))  # equal chunks: the last one is not mostly empty
     write_file(path, first, scenario, metrics, metrics["flotilla_version"], chunk)
     j = first.time.size
-    with netCDF4.Dataset(path, "a") as nc:
+    with hdf5_lock(), netCDF4.Dataset(path, "a") as nc:
         # HDF5 keeps written chunks in a cache of 64 MiB per variable by default, so a long
         # run's result would sit in memory until the file is closed: two chunks suffice for
         # writing along time.

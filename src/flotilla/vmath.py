@@ -64,6 +64,10 @@ jit = njit(cache=True, error_model="numpy", _nrt=False)
 #: return arrays: with reference counting, stated (unset, a function would take its first
 #: caller's mode).
 jit_alloc = njit(cache=True, error_model="numpy", _nrt=True)
+#: :data:`jit_alloc` for the loop's chunk (engine.loop.run_chunk), which Python calls for
+#: seconds at a time: the GIL is released while it runs, so runs in threads of one process
+#: run in parallel (flotilla paper's methods).
+jit_entry = njit(cache=True, error_model="numpy", _nrt=True, nogil=True)
 #: :data:`jit` for functions only compiled code calls (the step's stages, the monitors): no
 #: wrapper for calls from Python, whose unboxing of the parameter and work tuples (about a
 #: hundred arrays) was about a second of compile time per function.
@@ -381,5 +385,5 @@ def wrap_angle(x):
     return w + 2.0 * np.pi if w < -np.pi else w
 
 
-__all__ = ["jit", "jit_alloc", "jit_inner", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
+__all__ = ["jit", "jit_alloc", "jit_entry", "jit_inner", "jit_sum", "exp", "expm1", "log", "log1p", "atanh", "tanh", "sig",
            "wrap_angle", "cos_sin", "flat", "view", "fma"]

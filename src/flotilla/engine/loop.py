@@ -30,7 +30,7 @@ from ..vehicles.actuators import applied
 from ..vehicles.sensors import initial_bias
 from ..errors import FailureEvent
 from ..params import Params, Watch
-from ..vmath import jit, jit_alloc, jit_inner, jit_stage, jit_sum
+from ..vmath import jit, jit_entry, jit_inner, jit_stage, jit_sum
 from .layout import (AXES, COLLISION, DIVERGED, ENTERED_OBSTACLE, KIND_NAMES, LEFT_FUNNEL, OK,
                      VSP_STALLED, Monitor, Record, concat_records, copy_into, empty_state,
                      new_monitor, new_record, prepare, truncate, unpack)
@@ -219,7 +219,7 @@ def diagnose(t, x, x_new, dt, ep, w, mon, ws, kernels, xs, xn):
     return DIVERGED, max(bad, 0), -1, t + dt
 
 
-@jit_alloc
+@jit_entry
 def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon, kernels):
     """Advance x from step k0 by up to n_steps RK4 steps of the closed loop.
 

@@ -64,8 +64,15 @@ def render() -> str:
         ("resume refused: a finished run, an option that changes the run, not a run folder, "
          "another run's checkpoint, another scenario, another version; a new run into an "
          "unfinished folder", "7", "exit 2 and one line naming the file, key and value"),
-        ("SIGTERM during `flotilla paper`", "1",
+        ("SIGTERM during `flotilla paper --threads 1`", "1",
          "the method running is saved as interrupted, the later ones are not started"),
+        ("SIGTERM during `flotilla paper --threads 3` (the methods at once)", "1",
+         "every method saved (interrupted, or completed if it had ended) and loadable; the "
+         "line names each with its time"),
+        ("`flotilla paper --threads 1` against `--threads 3`", "1",
+         "bit-identical results, the same warnings in the same order"),
+        ("two streamed runs in two threads of one process", "1",
+         "each bit-identical to the run alone (`result.nc` written one at a time)"),
         ("crash while writing `result.nc`", "1", "the previous file is left whole"),
         ("`--out` folder already holding results (`run`, `paper`)", "2",
          "exit 2 unless `--force`"),

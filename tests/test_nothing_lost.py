@@ -87,23 +87,24 @@ def test_paper_interrupted_keeps_the_method_it_was_in_and_skips_the_rest(tmp_pat
 
 def test_paper_methods_in_threads_are_interrupted_together(tmp_path, capsys, monkeypatch):
     """--threads 3: the three methods at once under one progress bar; a signal stops every
-    run at its next chunk, each saved (interrupted, or completed if it had reached its end)
-    and loadable, and the line names each with the time it reached."""
+    run at one of its next chunk boundaries (2000 steps = 20 s; a run is 100 s), each saved as
+    interrupted and loadable, and the line names each with the time it reached."""
     sent = _signal_after_first_progress(monkeypatch, signal.SIGTERM)
-    assert main(["paper", "--duration", "40", "--out", str(tmp_path), "--threads", "3"]) == 143
+    assert main(["paper", "--duration", "100", "--out", str(tmp_path), "--threads", "3"]) == 143
     assert len(sent) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    statuses = {}
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if not line.startswith("flotilla: compiling")]
+    reached = {}
     for method in flotilla.METHODS:
         m = json.loads((tmp_path / method / "metrics.json").read_text())
-        statuses[method] = m["status"]
-        assert m["status"] in ("interrupted", "completed")
+        assert m["status"] == "interrupted", method
+        reached[method] = m["simulated_time"]
+        assert reached[method] < 100.0
+        assert reached[method] == pytest.approx(20.0 * round(reached[method] / 20.0))
         assert flotilla.load(tmp_path / method).time.size == m["saved_samples"]
-    stopped = [m for m in flotilla.METHODS if statuses[m] == "interrupted"]
-    assert stopped, statuses
     assert err[-1] == ("flotilla: interrupted by SIGTERM during " + ", ".join(
-        f"{m} at t = {json.loads((tmp_path / m / 'metrics.json').read_text())['simulated_time']:g}"
-        f" s" for m in stopped) + " (saved, status 'interrupted'); not run: none")
+        f"{m} at t = {t:g} s" for m, t in reached.items())
+        + " (saved, status 'interrupted'); not run: none")
     assert all(line.startswith("warning: paper ") for line in err[:-1])
 
 
@@ -120,8 +121,17 @@ def test_paper_methods_in_threads_equal_one_after_another(tmp_path, capsys):
     for method in flotilla.METHODS:
         assert differences(tmp_path / "1" / method, tmp_path / "3" / method) == []
     assert runs["1"] == runs["3"] and runs["1"]
-    assert main(["paper", "--out", str(tmp_path / "0"), "--threads", "0"]) == 2
+    # a bad --threads is refused before --force clears anything
+    assert main(["paper", "--out", str(tmp_path / "1"), "--threads", "0", "--force"]) == 2
     assert "--threads = 0" in capsys.readouterr().err
+    assert all((tmp_path / "1" / m / "result.nc").exists() for m in flotilla.METHODS)
+
+
+def test_paper_interrupted_before_any_method_names_them_all():
+    """A signal before the first method started: an empty table, and the line says so."""
+    assert cli.metrics_table({}).splitlines()[0].startswith("method  status")
+    assert cli._interrupted_line("SIGINT", {}) == (
+        "flotilla: interrupted by SIGINT before any method started; not run: CNL-FC, CNL, NNL")
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],

@@ -148,3 +148,49 @@ def test_flotilla_run_does_not_import_xarray(tmp_path):
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "[]", out
     assert (tmp_path / "r" / "result.nc").exists()
+
+
+def _held_elsewhere() -> bool:
+    """Whether flotilla.files.HDF5_LOCK is held by another thread than a new one."""
+    import threading
+
+    from flotilla.files import HDF5_LOCK
+
+    got = []
+
+    def probe():
+        ok = HDF5_LOCK.acquire(blocking=False)
+        got.append(ok)
+        if ok:
+            HDF5_LOCK.release()
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return not got[0]
+
+
+def test_every_hdf5_access_of_flotilla_holds_the_lock(tmp_path, monkeypatch):
+    """netCDF4 releases the GIL and HDF5 is not thread-safe: every netCDF4 file flotilla
+    opens (streamed run's result.nc, Result.save, flotilla.load, the dataset read back) is
+    opened while files.HDF5_LOCK is held; hdf5_lock() nests (xarray's lock is taken once)."""
+    from flotilla.files import hdf5_lock
+
+    opened = []
+    real = netCDF4.Dataset
+
+    class Probe(real):
+        def __init__(self, *args, **kwargs):
+            opened.append((str(args[0]), _held_elsewhere()))
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(netCDF4, "Dataset", Probe)  # xarray looks it up there too
+    s = flotilla.load_scenario("paper").with_value("simulation.duration", 0.5)
+    r = flotilla.simulate(s, out=tmp_path / "run")
+    r.dataset
+    r.save(tmp_path / "saved")
+    flotilla.load(tmp_path / "saved")
+    assert len(opened) >= 4 and all(held for _, held in opened), opened
+    with hdf5_lock(), hdf5_lock():  # nested, with xarray loaded: no deadlock
+        assert _held_elsewhere()
+    assert not _held_elsewhere()

@@ -321,14 +321,15 @@ class BatchResult:
         in ``metrics.json`` under ``resume`` when the batch was interrupted)."""
         import shutil
 
-        from .files import atomic_write as _atomic_write
+        from .files import HDF5_LOCK, atomic_write as _atomic_write
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         from .dataset import encoding, for_file
 
-        _atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
-            path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
+        with HDF5_LOCK:  # flotilla.files: one HDF5 access at a time in this process
+            _atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
+                path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         content = self.to_json()
         unfinished = any(m["status"] == "interrupted" for m in self.metrics)
         if folder is not None and unfinished:

@@ -146,9 +146,9 @@ class _CompileNotice:
               file=sys.stderr, flush=True)
 
     def first(self):
-        if self._timer is not None:
-            self._timer.cancel()
-            self._timer = None
+        timer, self._timer = self._timer, None  # runs in threads may call it at once
+        if timer is not None:
+            timer.cancel()
 
 
 def _noticing(notice: _CompileNotice, update):
@@ -418,12 +418,13 @@ def metrics_table(results: dict) -> str:
                      f"{m['tracking_iae_mean']:.4g}", f"{m['tracking_itae_mean']:.4g}",
                      f"{m['learning_iae_mean']:.4g}", f"{m['learning_itae_mean']:.4g}",
                      f"{m['wall_time_s']:.1f}"))
-    widths = [max(len(c), *(len(r[k]) for r in rows)) for k, c in enumerate(cols)]
+    widths = [max([len(c)] + [len(r[k]) for r in rows]) for k, c in enumerate(cols)]
     line = lambda r: "  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip()
     return "\n".join([line(cols), line(["-" * w for w in widths])] + [line(r) for r in rows])
 
 
 def cmd_paper(args) -> int:
+    threads = _method_threads(args.method_threads)  # before _claim clears any folder
     scenario = _load("paper" if args.scenario is None else args.scenario, args.duration)
     if not args.no_figures:
         try:
@@ -440,7 +441,6 @@ def cmd_paper(args) -> int:
         out / "figures" / f"fig{n:02d}.{fmt}" for n in FIGURES for fmt in ("png", "pdf")]),
         args.force)
     _check_room(out, scenario, len(METHODS), args.quiet)
-    threads = _method_threads(args.method_threads)
     with StopRequest() as stop:
         runs = _run_methods(scenario, out, args.quiet, stop, threads)
     results = {method: result.metrics for method, result in runs.items()}
@@ -469,12 +469,12 @@ def cmd_paper(args) -> int:
 
 
 def _method_threads(threads: int | None) -> int:
-    """How many of flotilla paper's methods run at once: ``threads`` (>= 1), else Numba's
-    thread count (NUMBA_NUM_THREADS, else the CPU cores); at most one per method."""
+    """How many of flotilla paper's methods run at once: ``threads`` (>= 1), else
+    NUMBA_NUM_THREADS (by default the CPU cores); at most one per method."""
     if threads is None:
-        import numba
+        from numba import config
 
-        threads = numba.get_num_threads()
+        threads = config.NUMBA_NUM_THREADS
     elif threads < 1:
         raise ArgumentError("--threads", threads, "an integer >= 1 (1: the methods one after "
                             "another)")

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from .errors import FailureEvent, SimulationFailure
-from .files import atomic_write
+from .files import HDF5_LOCK, atomic_write
 from .scenario import Scenario
 
 if TYPE_CHECKING:  # xarray is imported where a Dataset is made (0.5 s): not for a metrics run
@@ -70,8 +70,9 @@ class Result:
         through a temporary file and a rename, so a crash never leaves a truncated file."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
-            path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
+        with HDF5_LOCK:  # flotilla.files: one HDF5 access at a time in this process
+            atomic_write(out / "result.nc", lambda path: for_file(self.dataset).to_netcdf(
+                path, engine="netcdf4", format="NETCDF4", encoding=encoding(self.dataset)))
         text = json.dumps(self.metrics, indent=2, allow_nan=False)
         atomic_write(out / "metrics.json", lambda path: Path(path).write_text(text + "\n"))
         return out

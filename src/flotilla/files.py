@@ -12,11 +12,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
 
-#: flotilla's own netCDF4 calls take it (:func:`hdf5_lock`): the HDF5 library under netCDF4 is
-#: not thread-safe, and netCDF4 releases the GIL in its calls, so runs streamed into folders
-#: from threads of one process (``flotilla paper``'s methods) crashed writing their files at
-#: the same moment.
+#: Every file access of flotilla through netCDF4 or xarray holds it: the HDF5 library under
+#: netCDF4 is not thread-safe, and netCDF4 releases the GIL in its calls, so runs streamed
+#: into folders from threads of one process (``flotilla paper``'s methods) crashed writing
+#: their files at the same moment. Calls through netCDF4 alone take it with
+#: :func:`hdf5_lock`; calls through xarray (which takes its own lock for HDF5 inside) take
+#: this lock alone.
 HDF5_LOCK = threading.RLock()
+_DEPTH = threading.local()
 
 
 def umask() -> int:
@@ -66,13 +69,20 @@ __all__ = ["atomic_write", "fsync_dir", "umask", "HDF5_LOCK", "hdf5_lock"]
 
 @contextmanager
 def hdf5_lock():
-    """Hold :data:`HDF5_LOCK`, and xarray's lock for HDF5 as well when xarray is loaded (so a
-    read through xarray in another thread waits too); xarray is not imported for it."""
+    """Hold :data:`HDF5_LOCK` for calls through netCDF4 alone, and, in the outermost such
+    block of a thread, xarray's lock for HDF5 as well when xarray is loaded (so that a lazy
+    read of a dataset through xarray in another thread waits too; xarray's lock is not
+    reentrant). xarray is not imported for it. Do not call xarray inside it."""
     with HDF5_LOCK:
-        locks = sys.modules.get("xarray.backends.locks")
-        if locks is None:
-            yield
-            return
-        with locks.HDF5_LOCK:
-            yield
+        depth = getattr(_DEPTH, "n", 0)
+        locks = sys.modules.get("xarray.backends.locks") if depth == 0 else None
+        _DEPTH.n = depth + 1
+        try:
+            if locks is None:
+                yield
+            else:
+                with locks.HDF5_LOCK:
+                    yield
+        finally:
+            _DEPTH.n = depth
 

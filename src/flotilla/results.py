@@ -14,6 +14,7 @@ from .dataset import (INTEGRAL_COLUMNS, RESULT_FORMAT, VARIABLES, Result, check_
                       scenario_attrs, to_dataset, upgrade)
 from .engine.loop import initial_state, integrate
 from .faults import describe
+from .files import HDF5_LOCK
 from .scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
@@ -194,10 +195,11 @@ def _read_streamed(out: Path, written: tuple) -> xr.Dataset:
         raise ResultError(path, "replaced since the run wrote it (a resume or another run "
                           "into the folder?): flotilla.load(folder) reads the file as it is "
                           "now") from None
-    ds = xr.open_dataset(path, engine="netcdf4", decode_times=False)
-    if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
-        with ds:
-            ds = ds.load()
+    with HDF5_LOCK:  # flotilla.files: one HDF5 access at a time in this process
+        ds = xr.open_dataset(path, engine="netcdf4", decode_times=False)
+        if path.stat().st_size <= EAGER_BYTES:  # read it and close the file
+            with ds:
+                ds = ds.load()
     return from_file(ds)
 
 
@@ -249,7 +251,7 @@ def load(path: str | Path) -> xr.Dataset:
         path = path / "result.nc"
     import xarray as xr
 
-    with xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
+    with HDF5_LOCK, xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         check_format(ds.attrs, path)
         return upgrade(from_file(ds.load()))
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..files import atomic_write
+from ..files import HDF5_LOCK, atomic_write
 
 
 def write_outputs(study, folder, figures: bool = True):
@@ -15,8 +15,9 @@ def write_outputs(study, folder, figures: bool = True):
 
     ds = assemble(study, folder)
     out = folder.out
-    atomic_write(out / "study.nc", lambda tmp: ds.to_netcdf(tmp, engine="netcdf4",
-                                                           format="NETCDF4"))
+    with HDF5_LOCK:  # flotilla.files: one HDF5 access at a time in this process
+        atomic_write(out / "study.nc", lambda tmp: ds.to_netcdf(tmp, engine="netcdf4",
+                                                               format="NETCDF4"))
     atomic_write(out / "summary.csv", lambda tmp: summary(ds).to_csv(tmp, index=False))
     atomic_write(out / "runs.csv", lambda tmp: runs_table(ds).to_csv(tmp, index=False))
     if figures:
@@ -33,5 +34,5 @@ def load_study_result(path: str | Path):
     path = Path(path)
     if path.is_dir():
         path = path / "study.nc"
-    with xr.open_dataset(path, engine="netcdf4") as ds:
+    with HDF5_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
         return ds.load()

@@ -171,26 +171,40 @@ def _held_elsewhere() -> bool:
 
 
 def test_every_hdf5_access_of_flotilla_holds_the_lock(tmp_path, monkeypatch):
-    """netCDF4 releases the GIL and HDF5 is not thread-safe: every netCDF4 file flotilla
-    opens (streamed run's result.nc, Result.save, flotilla.load, the dataset read back) is
-    opened while files.HDF5_LOCK is held; hdf5_lock() nests (xarray's lock is taken once)."""
+    """netCDF4 releases the GIL and HDF5 is not thread-safe: every netCDF file flotilla opens
+    (a streamed run's result.nc through netCDF4 alone; the dataset read back, Result.save
+    and flotilla.load through xarray) is opened while files.HDF5_LOCK is held; hdf5_lock()
+    nests (xarray's lock is taken once)."""
+    import xarray.backends.netCDF4_ as backend
+    import xarray.backends.writers as writers
+
     from flotilla.files import hdf5_lock
 
     opened = []
     real = netCDF4.Dataset
 
-    class Probe(real):
-        def __init__(self, *args, **kwargs):
-            opened.append((str(args[0]), _held_elsewhere()))
-            super().__init__(*args, **kwargs)
+    def probe(*args, **kwargs):  # a function returning the real object: a subclass of the
+        opened.append(("netCDF4", _held_elsewhere()))  # extension type breaks its __dealloc__
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(netCDF4, "Dataset", Probe)  # xarray looks it up there too
+    real_open = backend.NetCDF4DataStore.open
+
+    def store_probe(*args, **kwargs):
+        opened.append(("xarray", _held_elsewhere()))
+        return real_open(*args, **kwargs)
+
     s = flotilla.load_scenario("paper").with_value("simulation.duration", 0.5)
-    r = flotilla.simulate(s, out=tmp_path / "run")
+    with monkeypatch.context() as m:  # flotilla's netCDF4 calls (xarray checks isinstance)
+        m.setattr(netCDF4, "Dataset", probe)
+        r = flotilla.simulate(s, out=tmp_path / "run")
+    monkeypatch.setattr(backend.NetCDF4DataStore, "open", store_probe)
+    monkeypatch.setitem(writers.WRITEABLE_STORES, "netcdf4", store_probe)
     r.dataset
     r.save(tmp_path / "saved")
     flotilla.load(tmp_path / "saved")
-    assert len(opened) >= 4 and all(held for _, held in opened), opened
+    kinds = [k for k, _ in opened]
+    assert kinds.count("netCDF4") >= 2 and kinds.count("xarray") >= 3, opened
+    assert all(held for _, held in opened), opened
     with hdf5_lock(), hdf5_lock():  # nested, with xarray loaded: no deadlock
         assert _held_elsewhere()
     assert not _held_elsewhere()

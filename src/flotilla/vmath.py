@@ -32,6 +32,11 @@ function           identity
 :func:`cos_sin`    x = k pi/2 + r (three-part reduction), Taylor polynomials of sin r, cos r
 =================  ===============================================================================
 
+The polynomials of exp, expm1 and log are evaluated by Estrin's scheme (pairs of terms, then
+pairs of pairs with the square, the fourth and the eighth power): the loops over agents are
+bound by the latency of these chains, and Estrin's is four multiply-adds deep where Horner's
+is ten or twelve (exp over 30 lanes 23 % faster on this project's machine; docs/engine.md).
+
 Special values follow IEEE and libm (NaN in, NaN out; exp(inf) = inf, exp(-inf) = 0,
 log(0) = -inf, log(x < 0) = NaN), except that :func:`exp` returns 0 below x = -707.7 (e^x <
 1e-307) where libm returns subnormal numbers (no quantity of the closed loop is that small
@@ -196,20 +201,23 @@ def _float_of(n):
 
 @_inline
 def _exp_poly(r):
-    """e^r - 1 - r by Horner, |r| <= ln2/2 (Taylor terms 2..13)."""
-    p = 1.0 / 6227020800.0
-    p = fma(p, r, 1.0 / 479001600.0)
-    p = fma(p, r, 1.0 / 39916800.0)
-    p = fma(p, r, 1.0 / 3628800.0)
-    p = fma(p, r, 1.0 / 362880.0)
-    p = fma(p, r, 1.0 / 40320.0)
-    p = fma(p, r, 1.0 / 5040.0)
-    p = fma(p, r, 1.0 / 720.0)
-    p = fma(p, r, 1.0 / 120.0)
-    p = fma(p, r, 1.0 / 24.0)
-    p = fma(p, r, 1.0 / 6.0)
-    p = fma(p, r, 0.5)
-    return p * r * r
+    """e^r - 1 - r, |r| <= ln2/2: r^2 (c_2 + c_3 r + ... + c_13 r^11), c_j = 1/j! (Taylor terms
+    2..13), by Estrin's scheme: pairs c_j + c_(j+1) r, then pairs of those with r^2, r^4, r^8.
+    Four fused multiply-adds deep instead of Horner's twelve: the loops over agents are bound
+    by the latency of these chains (docs/engine.md, "Tried, measured")."""
+    r2 = r * r
+    r4 = r2 * r2
+    a0 = fma(1.0 / 6.0, r, 0.5)
+    a1 = fma(1.0 / 120.0, r, 1.0 / 24.0)
+    a2 = fma(1.0 / 5040.0, r, 1.0 / 720.0)
+    a3 = fma(1.0 / 362880.0, r, 1.0 / 40320.0)
+    a4 = fma(1.0 / 39916800.0, r, 1.0 / 3628800.0)
+    a5 = fma(1.0 / 6227020800.0, r, 1.0 / 479001600.0)
+    b0 = fma(a1, r2, a0)
+    b1 = fma(a3, r2, a2)
+    b2 = fma(a5, r2, a4)
+    c0 = fma(b1, r4, b0)
+    return fma(b2, r4 * r4, c0) * r2
 
 
 @_inline
@@ -243,6 +251,22 @@ def expm1(x):
 
 
 @_inline
+def _log_poly(t):
+    """1/3 + t/5 + t^2/7 + ... + t^9/21 (t = s^2 <= 0.0295 in :func:`log`) by Estrin's scheme:
+    pairs 1/(4j + 3) + t/(4j + 5), then pairs of those with t^2, t^4, and t^8."""
+    t2 = t * t
+    t4 = t2 * t2
+    a0 = fma(1.0 / 5.0, t, 1.0 / 3.0)
+    a1 = fma(1.0 / 9.0, t, 1.0 / 7.0)
+    a2 = fma(1.0 / 13.0, t, 1.0 / 11.0)
+    a3 = fma(1.0 / 17.0, t, 1.0 / 15.0)
+    a4 = fma(1.0 / 21.0, t, 1.0 / 19.0)
+    b0 = fma(a1, t2, a0)
+    b1 = fma(a3, t2, a2)
+    return fma(a4, t4 * t4, fma(b1, t4, b0))
+
+
+@_inline
 def log(x):
     """Natural logarithm (module table)."""
     tiny = x < 2.2250738585072014e-308  # subnormal (or 0, negative): rescale by 2^54
@@ -255,16 +279,7 @@ def log(x):
     ef = _float_of(e + 1 if big else e)
     s = (m - 1.0) / (m + 1.0)
     s2 = s * s
-    p = 1.0 / 21.0
-    p = p * s2 + 1.0 / 19.0
-    p = p * s2 + 1.0 / 17.0
-    p = p * s2 + 1.0 / 15.0
-    p = p * s2 + 1.0 / 13.0
-    p = p * s2 + 1.0 / 11.0
-    p = p * s2 + 1.0 / 9.0
-    p = p * s2 + 1.0 / 7.0
-    p = p * s2 + 1.0 / 5.0
-    p = p * s2 + 1.0 / 3.0
+    p = _log_poly(s2)
     two_s = 2.0 * s
     y = ef * _LN2_HI + (two_s + (two_s * s2 * p + ef * _LN2_LO))
     y = y if x < np.inf else x  # inf, NaN

@@ -5,16 +5,53 @@ import pytest
 import flotilla
 
 
+#: Two AUVs with every optional stage of the step on (engine.step.OPTIONAL): the safety
+#: filter, thrusters with a lag and anti-windup, biased sensors, a varying current.
+EVERY_OPTIONAL_STAGE = """
+obstacle = []
+[simulation]
+duration = 0.02
+[reference]
+position = [10.0, 0.0]
+velocity = [0.5, 0.0]
+[formation]
+offsets = [[10.0, 0.0], [-10.0, 0.0]]
+[initial]
+pose = [[0.0, 0.0, 0.0], [-20.0, 0.0, 0.0]]
+[safety]
+filter = "barrier"
+[actuator]
+max_force = [30000.0, 20000.0, 4000.0]
+time_constant = 0.05
+anti_windup = "auxiliary"
+[sensors]
+pose_std = [0.05, 0.04, 0.005]
+rate = 50.0
+seed = 11
+bias_std = [0.03, 0.02, 0.002, 0.005, 0.004, 0.001]
+bias_time_constant = 10.0
+[current]
+speed = 0.3
+direction = 2.0
+speed_std = 0.1
+direction_std = 0.1
+time_constant = 5.0
+seed = 5
+"""
+
+
 def pytest_configure(config):
     """With xdist workers, compile (or load) the engine once here, before they start, instead
     of in every worker at the same moment: on a cold cache flotilla compiles on two cores
-    (flotilla.engine.warmup), and the workers then load what this process cached."""
+    (flotilla.engine.warmup), and the workers then load what this process cached; the step's
+    optional stages too (one short run with all of them)."""
     if hasattr(config, "workerinput") or not config.getoption("numprocesses", default=None):
         return
     short = flotilla.load_scenario("paper").with_value("simulation.duration", 0.02)
     try:
         flotilla.simulate(short)
         flotilla.simulate_batch([short, short])
+        flotilla.simulate(flotilla.parse_scenario(EVERY_OPTIONAL_STAGE, name="warm-up"))
     except Exception as e:  # the tests will show what is wrong; do not stop the session here
         config.issue_config_time_warning(
             pytest.PytestWarning(f"the engine's warm-up failed: {e!r}"), stacklevel=1)

@@ -11,7 +11,8 @@ import pickle
 from flotilla.engine.calls import Address, address_of, call_at, signature_key
 from flotilla.engine.layout import prepare
 from flotilla.engine.loop import Kernels, advance_at, evaluate_at, initial_state, kernels_for
-from flotilla.engine.step import new_work
+from flotilla.engine.layout import unpack
+from flotilla.engine.step import new_work, step_end, vehicle_stage
 
 _VEC = types.Array(types.float64, 1, "C")
 
@@ -81,7 +82,7 @@ def test_named_tuples_are_keyed_with_their_field_names():
 def test_addresses_refuse_to_be_pickled():
     address = address_of(_callee, (_VEC, _VEC, _SCALE))
     assert isinstance(address, Address)
-    for value in (address, Kernels(address, address, address)):
+    for value in (address, Kernels(address, address, address, np.zeros(8, np.int64))):
         with pytest.raises(TypeError, match="only in the process"):
             pickle.dumps(value)
 
@@ -130,3 +131,119 @@ def test_the_loop_through_its_address_is_shared_and_checked(short_paper):
     bad = k._replace(loop=Address(k.loop.address, k.loop.key ^ 1))
     with pytest.raises(RuntimeError, match="chunk_loop"):
         run_chunk(x, 0, 3, 0.01, 1, ep, w, mon, bad)
+
+
+#: Two AUVs head-on (tests/test_safety_engine.py), with the safety filter.
+_FILTERED = """
+obstacle = []
+[simulation]
+duration = 2.0
+save_interval = 0.01
+[reference]
+position = [10.0, 0.0]
+velocity = [0.01, 0.0]
+[formation]
+offsets = [[10.0, 0.0], [-10.0, 0.0]]
+[initial]
+pose = [[0.0, 0.0, 0.0], [20.0, 0.3, 3.14159]]
+[planner]
+potential_gain = 0.0
+[safety]
+filter = "barrier"
+"""
+
+
+def test_optional_stages_are_called_through_their_addresses_only_when_used(short_paper):
+    """The step calls its optional stages (engine.step.OPTIONAL) through the addresses in
+    ws.calls (kernels.optional): a run without them has zeros there, which it never calls;
+    the filter's scenario has the safety filter's address (and only that one), looked up once
+    per type of EngineParams; the run goes on; a wrong key stops the step before it runs."""
+    from flotilla.engine.layout import new_monitor
+    from flotilla.engine.loop import run_chunk
+    from flotilla.engine.step import OPTIONAL, SAFETY, optional_calls, rhs
+
+    p0, _ = short_paper.params()
+    assert not kernels_for(prepare(p0)).optional.any()
+    sc = flotilla.parse_scenario(_FILTERED, name="filtered")
+    p, w = sc.params()
+    ep = prepare(p)
+    k = kernels_for(ep)
+    on = [i for i in range(len(OPTIONAL)) if k.optional[2 * i] != 0]
+    assert [OPTIONAL[i] for i in on] == ["safety_stage"]
+    assert (k.optional == optional_calls(ep)).all() and not k.optional.flags.writeable
+    assert kernels_for(prepare(p)) is k
+    x = initial_state(p, **sc.initial())
+    ws = new_work(ep, 0.01)
+    evaluate_at(k, 0.0, x, ep, ws)
+    assert (ws.calls == k.optional).all()
+    x_dot, out = rhs(0.0, x, ep)
+    assert np.isfinite(x_dot).all() and np.isfinite(out.control).all()
+    x_ro = x.copy()
+    x_ro.flags.writeable = False
+    again = rhs(0, x_ro, ep)  # an int time and a read-only state: the same types inside
+    assert (again[0] == x_dot).all()
+    mon = new_monitor(2, 0)
+    done = run_chunk(x, 0, 50, 0.01, 1, ep, w, mon, kernels_for(ep, w, mon))
+    assert done[1] == 50 and np.isfinite(done[0]).all()
+    wrong = k.optional.copy()
+    wrong[SAFETY + 1] ^= 1
+    wrong.flags.writeable = False
+    bad = kernels_for(ep, w, mon)._replace(optional=wrong)
+    with pytest.raises(RuntimeError, match="safety_stage"):
+        run_chunk(x, 0, 50, 0.01, 1, ep, w, new_monitor(2, 0), bad)
+    with pytest.raises(RuntimeError, match="safety_stage"):
+        evaluate_at(bad, 0.0, x, ep, new_work(ep, 0.01))
+
+
+@pytest.mark.parametrize("case, stages", [
+    ("SMALL_FLEET_LAG", ["thrusters"]),  # a lag and anti-windup in a steady current
+    ("SMALL_FLEET_SENSORS", ["thrusters", "held_inputs"]),  # limits and white noise
+    ("SMALL_FLEET_DRIFT", ["thrusters", "held_inputs", "step_discrete"]),  # bias, variation
+    ("SMALL_FLEET_MOVING", []), ("SMALL_FLEET_CIRCLE", [])])  # their stages stay linked
+def test_each_optional_stage_a_scenario_runs_is_looked_up(case, stages):
+    """Each feature's scenario (tests/test_twin_compare.py) has the addresses of the optional
+    stages it runs, and only those, and runs a step through them."""
+    import test_twin_compare as cases
+    from flotilla.engine.step import OPTIONAL
+
+    sc = flotilla.parse_scenario(getattr(cases, case), name=case.lower())
+    p, w = sc.params()
+    ep = prepare(p)
+    k = kernels_for(ep, w)
+    assert [name for i, name in enumerate(OPTIONAL) if k.optional[2 * i] != 0] == stages
+    x = initial_state(p, **sc.initial())
+    ws = new_work(ep, 0.01)
+    evaluate_at(k, 0.0, x, ep, ws)
+    x1 = np.full_like(x, np.nan)
+    advance_at(k, 0.0, x, x1, 0.01, 0.01, ws.wc, ep, ws)
+    assert np.isfinite(x1).all()
+
+
+@njit(error_model="numpy", _nrt=False)
+def _stage_and_step_end(t, x, x_new, ep, ws):
+    """Not cached: its module holds the inlined code of vehicle_stage and step_end."""
+    from_x = unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0])
+    to_x = unpack(x_new, ep.slot_offset.shape[1], ep.centres.shape[0])
+    vehicle_stage(np.int64(1), t, 10.0, -0.7, ws.ys, from_x.weights, ws.wc, ep, ws)
+    step_end(t, 0.01, t + 0.01, ws.wc, from_x, to_x, ep, ws)
+
+
+def test_the_optional_stages_are_not_linked_into_the_step(short_paper):
+    """The code that calls the optional stages (vehicle_stage and step_end, inlined into a
+    harness compiled here) holds no reference to them, not even a declaration: their code is
+    neither compiled for nor linked into a run that does not use them."""
+    from flotilla.engine.step import OPTIONAL
+
+    p, _ = short_paper.params()
+    ep = prepare(p)
+    x = initial_state(p, **short_paper.initial())
+    ws = new_work(ep, 0.01)
+    evaluate_at(kernels_for(ep), 0.0, x, ep, ws)
+    _stage_and_step_end(0.0, x, x.copy(), ep, ws)
+    ir = next(iter(_stage_and_step_end.overloads.values())).library.get_llvm_str()
+    def symbol(name):  # how Numba's mangled symbols spell a function's name
+        return f"{len(name)}{name}"
+
+    assert symbol("control_law") in ir  # a linked callee: its symbol is declared
+    for name in OPTIONAL:  # (the name itself is in the key check's error message)
+        assert symbol(name) not in ir, name

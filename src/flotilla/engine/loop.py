@@ -38,7 +38,8 @@ from .monitors import (all_finite, check, closest_to_funnel, extend_runs, first_
                        observe)
 from . import warmup
 from .calls import NOT_PORTABLE, Address, address_of, call_at, call_void_at, return_type
-from .step import SUBSTEPS, VECTOR, advance, evaluate, new_work, step_signatures
+from .step import (OPTIONAL, SUBSTEPS, VECTOR, advance, evaluate, new_work, optional_calls,
+                   optional_used, step_signatures)
 
 #: A non-finite step from a state whose smallest funnel margin (m - |e1|)/m is below this is
 #: reported as ``left_funnel`` (the barrier z1 = atanh(e1/m) is singular at the wall).
@@ -48,21 +49,29 @@ BOUNDARY_MARGIN = 0.02
 class Kernels(NamedTuple):
     """The compiled functions :func:`run_chunk` calls through their addresses
     (:mod:`flotilla.engine.calls`), for one type of
-    :class:`~flotilla.engine.layout.EngineParams`, Watch and Monitor: :func:`kernels_for`.
-    Each field is an :class:`~flotilla.engine.calls.Address` (address, key). Valid in this
-    process only (it refuses to be pickled)."""
+    :class:`~flotilla.engine.layout.EngineParams`, Watch and Monitor and one set of the
+    step's optional stages: :func:`kernels_for`. The first three fields are
+    :class:`~flotilla.engine.calls.Address` (address, key), the last the optional stages'
+    addresses and keys. Valid in this process only (it refuses to be pickled; the array of
+    ``optional`` alone does not, and must not be handed to another process either)."""
 
     advance: Address  #: :func:`~flotilla.engine.step.advance`, one RK4 step
     evaluate: Address  #: :func:`~flotilla.engine.step.evaluate`, the first stage at (t, x)
     loop: Address  #: :func:`chunk_loop`, the loop over a chunk's steps
+    #: (2 len(OPTIONAL),) int64, read-only: [address, key] of each optional stage of the step
+    #: (:data:`flotilla.engine.step.OPTIONAL`), [0, 0] for those ep does not run (never
+    #: called, never compiled): :func:`~flotilla.engine.step.optional_calls`
+    optional: np.ndarray
 
     def __reduce__(self):
         raise TypeError(NOT_PORTABLE)
 
 
 _STEPS: dict = {}  # type of EngineParams -> (advance, evaluate)
-_KERNELS: dict = {}  # (types of EngineParams, Watch, Monitor) -> Kernels
-_KERNELS_TYPE = typeof(Kernels(*[Address(0, 0)] * len(Kernels._fields)))
+_KERNELS: dict = {}  # (types of EngineParams, Watch, Monitor; optional stages used) -> Kernels
+_NO_OPTIONAL = np.zeros(2 * len(OPTIONAL), np.int64)
+_NO_OPTIONAL.flags.writeable = False
+_KERNELS_TYPE = typeof(Kernels(Address(0, 0), Address(0, 0), Address(0, 0), _NO_OPTIONAL))
 _KERNELS_LOCK = threading.Lock()  # threads of a study look up at once: one helper, not two
 
 
@@ -83,12 +92,15 @@ def kernels_of(ep, w_type, mon_type) -> Kernels:
     When the step is not cached, a helper process compiles :func:`advance` while this one
     compiles :func:`chunk_loop`, :func:`run_chunk` and then :func:`evaluate`, whose callees
     the helper has cached by then (:mod:`flotilla.engine.warmup`)."""
-    key = (typeof(ep), w_type, mon_type)
+    key = (typeof(ep), w_type, mon_type, optional_used(ep))
     got = _KERNELS.get(key)
     if got is not None:
         return got
     with _KERNELS_LOCK:
-        return _KERNELS.get(key) or _look_up(ep, *key)
+        got = _KERNELS.get(key)
+        if got is None:
+            got = _KERNELS[key] = _look_up(ep, *key[:3])
+        return got
 
 
 def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
@@ -107,6 +119,7 @@ def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
                                _KERNELS_TYPE))
         if step is None:
             ev_at = address_of(evaluate, ev, returns_nothing=True)  # callees: the helper's
+        optional = optional_calls(ep)  # the stages ep runs, compiled while the helper works
         if helper is not None:
             helper.wait()
     except BaseException:  # an error or an interrupt here: the helper stops too
@@ -115,8 +128,18 @@ def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
         raise
     if step is None:
         step = _STEPS[ep_type] = (address_of(advance, adv, returns_nothing=True), ev_at)
-    got = _KERNELS[(ep_type, w_type, mon_type)] = Kernels(*step, loop)
-    return got
+    return Kernels(*step, loop, optional)
+
+
+@jit_stage
+def hand_over(kernels, ws):
+    """The addresses of the step's optional stages into ws.calls, where the step reads them
+    (``vehicle_stage``, ``plant_stage``, ``evaluate``, ``step_end`` of
+    :mod:`flotilla.engine.step`): before the first stage of a chunk, and in
+    :func:`advance_at`, :func:`evaluate_at`. A stage whose address is missing (a shorter
+    array) keeps [0, 0], which its call refuses (``RuntimeError``)."""
+    for i in range(min(ws.calls.shape[0], kernels.optional.shape[0])):
+        ws.calls[i] = kernels.optional[i]
 
 
 @jit_stage
@@ -138,12 +161,14 @@ def advance_at(kernels, t, x, x_new, h, t_new, wc, ep, ws):
     """:func:`~flotilla.engine.step.advance` for callers in Python (tests, tools), through its
     address: ``kernels`` = :func:`kernels_for` (ep). (The step's functions have no wrapper for
     Python: unboxing their two hundred arrays was compile time in every cold start.)"""
+    hand_over(kernels, ws)
     step_advance(kernels, t, x, x_new, h, t_new, wc, ep, ws)
 
 
 @jit
 def evaluate_at(kernels, t, x, ep, ws):
     """:func:`~flotilla.engine.step.evaluate` for callers in Python, as :func:`advance_at`."""
+    hand_over(kernels, ws)
     step_evaluate(kernels, t, x, ep, ws)
 
 
@@ -242,6 +267,7 @@ def run_chunk(x, k0, n_steps, dt, save_every, ep, w, mon, kernels):
     """
     n = ep.slot_offset.shape[1]
     ws = new_work(ep, dt)
+    hand_over(kernels, ws)
     n_save = 0
     for k in range(k0 + 1, k0 + n_steps + 1):
         if k % save_every == 0:

@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import types
+from numba import typeof, types
 
 from ..control.backstepping import control_input, control_law, virtual_control
 from ..control.differentiator import levant
@@ -45,13 +45,21 @@ from ..ocean.current import (add_frame_rotation, body_current, current_velocity,
 from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
-from .calls import return_type
+from .calls import address_of, call_void_at, return_type
 from ..vmath import cos_sin, jit_alloc, jit_inner, jit_stage
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
                      VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
 
 #: Sub-steps of a step re-integrated after it turned the state non-finite (engine.loop).
 SUBSTEPS = 16
+
+#: The optional stages: called functions that run only with a feature of the scenario, called
+#: through their addresses (:mod:`flotilla.engine.calls`), which the step finds in ws.calls
+#: ([address, key] of stage i at 2 i, put there by engine.loop.hand_over), so that a run
+#: without the feature neither compiles their code nor links it into the step
+#: (:func:`optional_calls`).
+OPTIONAL = ("safety_stage", "thrusters", "held_inputs", "step_discrete")
+SAFETY, THRUSTERS, HELD, DISCRETE = range(0, 2 * len(OPTIONAL), 2)
 
 
 class Work(NamedTuple):
@@ -113,6 +121,7 @@ class Work(NamedTuple):
     safe_G: np.ndarray  #: (M, 2) scratch rows of the filter's QPs
     safe_b: np.ndarray  #: (M,)
     safe_d: np.ndarray  #: (2, N) the SPEM's correction added to f_hat (safety.prediction)
+    calls: np.ndarray  #: (2 len(OPTIONAL),) int64 [address, key] of each optional stage
 
 
 @jit_alloc
@@ -139,7 +148,7 @@ def new_work(ep, dt):
                 np.zeros(n, np.int64),
                 np.zeros((scratch_rows(n, ep.obstacles.shape[0], True, np.inf), 2)),
                 np.zeros(scratch_rows(n, ep.obstacles.shape[0], True, np.inf)),
-                np.zeros((2, n)))
+                np.zeros((2, n)), np.zeros(2 * len(OPTIONAL), np.int64))
 
 
 @jit_inner
@@ -286,6 +295,7 @@ class PlantWork(NamedTuple):
     nu_r: np.ndarray
     current: np.ndarray
     nu_m: np.ndarray
+    calls: np.ndarray
 
 
 @jit_stage
@@ -301,7 +311,7 @@ def plant_params(ep):
 def plant_work(ws):
     """The :class:`PlantWork` of ws (the same arrays)."""
     return PlantWork(ws.kk, ws.cos, ws.sin, ws.e, ws.e2, ws.acc, ws.acc_app, ws.f, ws.f_hat,
-                     ws.chi, ws.g, ws.nu_cur, ws.nu_r, ws.current, ws.nu_m)
+                     ws.chi, ws.g, ws.nu_cur, ws.nu_r, ws.current, ws.nu_m, ws.calls)
 
 
 @jit_stage
@@ -330,7 +340,8 @@ def safety_stage(t, y, ep, ws):
     with the network's f_hat for the unknown f (J = rotation by +90 deg), filtered, and the
     surge and sway command of an agent the filter changed turned back:
     M^-1 mu = R(psi)^T a - f_hat - r J nu. The yaw command is left alone; an agent the filter
-    leaves (status 0) keeps its command bit for bit. Called, and only with the filter."""
+    leaves (status 0) keeps its command bit for bit. Called through its address
+    (:data:`OPTIONAL`), and only with the filter."""
     pose_in, nu_in, cos_in, sin_in, _ = controller_view(ep.use_sensors, y, ws.pose_m, ws.nu_m,
                                                         ws.cos_m, ws.sin_m, ws.e_m, ws.cos,
                                                         ws.sin, ws.e)
@@ -375,10 +386,11 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     sees the true pose and velocity, or with [sensors] the measured ones (ws.noise, held over
     the step; vehicles.sensors); the plant (eq. 41) moves with the true state of y and the
     applied force; ws.e (the true error) feeds the performance indexes. Inlined, as are
-    :func:`control_stage` and :func:`plant_stage`."""
+    :func:`control_stage` and :func:`plant_stage`. The safety filter (:func:`safety_stage`)
+    is called through its address in ws.calls (:data:`OPTIONAL`)."""
     control_stage(s, t, m, m_dot, y, weights, wc, ep, ws)
     if ep.use_safety:  # the least change of the command that keeps the barriers
-        safety_stage(t, y, ep, ws)
+        call_void_at(safety_stage, ws.calls[SAFETY], ws.calls[SAFETY + 1], (t, y, ep, ws))
     plant_stage(s, t, y, plant_params(ep), plant_work(ws))
 
 
@@ -422,7 +434,7 @@ def plant_stage(s, t, y, sp, sw):
     k = sw.kk[s]
     nu_in = velocity_view(sp.use_sensors, y, sw.nu_m)
     if sp.use_limits or sp.use_windup:
-        thrusters(y, sp, sw, k)
+        call_void_at(thrusters, sw.calls[THRUSTERS], sw.calls[THRUSTERS + 1], (y, sp, sw, k))
     acc = applied(sp.use_limits, sw.acc, sw.acc_app)
     kinematics(nu, sw.cos, sw.sin, k[POSE:POSE + 3])  # eq. 41
     if sp.use_current:  # hydrodynamics on the velocity through the water (ocean.current)
@@ -484,7 +496,7 @@ def evaluate(t, x, ep, ws):
     load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:
-        held_inputs(t, s, ep, ws)
+        call_void_at(held_inputs, ws.calls[HELD], ws.calls[HELD + 1], (t, s, ep, ws))
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
 
 
@@ -560,15 +572,59 @@ def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
     for a in range(2):
         s_new.current_offset[a] = s_old.current_offset[a]
     if ep.use_bias or ep.use_variation:
-        step_discrete(t, t_new, s_new, ep)
+        call_void_at(step_discrete, ws.calls[DISCRETE], ws.calls[DISCRETE + 1],
+                     (t, t_new, s_new, ep))
     first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
     vsp_stage(first, t_new, ep, ws)
     if ep.use_sensors or ep.use_variation:
-        held_inputs(t_new, s_new, ep, ws)
+        call_void_at(held_inputs, ws.calls[HELD], ws.calls[HELD + 1], (t_new, s_new, ep, ws))
 
 
 #: Numba's type of a state vector (float64, 1-d, C-contiguous).
 VECTOR = types.Array(types.float64, 1, "C")
+
+
+_OPTIONAL_CALLS: dict = {}  # (type of EngineParams, stages used) -> ws.calls
+
+
+def optional_used(ep) -> tuple:
+    """Which of the :data:`OPTIONAL` stages ep runs (bools, in that order)."""
+    return (bool(ep.use_safety), bool(ep.use_limits or ep.use_windup),
+            bool(ep.use_sensors or ep.use_variation), bool(ep.use_bias or ep.use_variation))
+
+
+def optional_calls(ep) -> np.ndarray:
+    """ws.calls for ``ep`` (read-only, int64): [address, key] of each :data:`OPTIONAL` stage
+    ep runs, compiled or loaded from the cache the first time for its type of EngineParams
+    (:func:`flotilla.engine.calls.address_of`), and [0, 0] for each stage it does not run,
+    whose code is then never compiled (the safety filter's QPs alone were about a tenth of
+    the engine's compile). Valid in this process only, as every address."""
+    used = optional_used(ep)
+    ep_type = typeof(ep)
+    got = _OPTIONAL_CALLS.get((ep_type, used))
+    if got is None:
+        calls = np.zeros(2 * len(OPTIONAL), np.int64)
+        functions = (safety_stage, thrusters, held_inputs, step_discrete)
+        for i, (function, argtypes) in enumerate(zip(functions, optional_signatures(ep_type))):
+            if used[i]:
+                calls[2 * i:2 * i + 2] = address_of(function, argtypes, returns_nothing=True)
+        calls.flags.writeable = False
+        got = _OPTIONAL_CALLS[(ep_type, used)] = calls
+    return got
+
+
+def optional_signatures(ep_type):
+    """The argument types (Numba) of the :data:`OPTIONAL` stages as the step calls them."""
+    f64 = types.float64
+    ws_type = return_type(new_work, (ep_type, f64))
+    y_type = ws_type.types[ws_type.fields.index("ys")]  # the (NV, N) stage values; kk[s] alike
+    s_type = return_type(unpack, (VECTOR, types.int64, types.int64))
+    sp_type = types.NamedTuple([ep_type.types[ep_type.fields.index(f)]
+                                for f in PlantParams._fields], PlantParams)
+    sw_type = types.NamedTuple([ws_type.types[ws_type.fields.index(f)]
+                                for f in PlantWork._fields], PlantWork)
+    return ((f64, y_type, ep_type, ws_type), (y_type, sp_type, sw_type, y_type),
+            (f64, s_type, ep_type, ws_type), (f64, f64, s_type, ep_type))
 
 
 def step_signatures(ep_type):
@@ -599,15 +655,27 @@ class Outputs(NamedTuple):
     applied_control: np.ndarray  #: (N, 3) tau = sat(mu), what the thrusters apply
 
 
-@jit_alloc
 def rhs(t, x, ep):
     """The closed-loop right-hand side x_dot = F(t, x) as a flat vector (the layout of x), and
-    the signals at (t, x): the first stage of :func:`advance` with the weight law (eq. 54)
-    written as printed (:func:`flotilla.learning.composite.weight_rate`). For tests and for
-    users who integrate the closed loop with a solver of their own."""
+    the signals at (t, x) (:class:`Outputs`): the first stage of :func:`advance` with the
+    weight law (eq. 54) written as printed (:func:`flotilla.learning.composite.weight_rate`).
+    For tests and for users who integrate the closed loop with a solver of their own. ``t`` is
+    taken as a float and ``x`` as a writable float64 vector (copied when it is not one), the
+    types the step's optional stages are compiled for."""
+    x = np.asarray(x, dtype=np.float64)
+    if not (x.flags.c_contiguous and x.flags.writeable):
+        x = x.copy()
+    return _rhs_with(float(t), x, ep, optional_calls(ep))
+
+
+@jit_alloc
+def _rhs_with(t, x, ep, calls):
+    """:func:`rhs` given ws.calls (:func:`optional_calls`; addresses of this process only)."""
     n = ep.slot_offset.shape[1]
     n_p = ep.centres.shape[0]
     ws = new_work(ep, 0.01)
+    for i in range(calls.shape[0]):
+        ws.calls[i] = calls[i]
     evaluate(t, x, ep, ws)
     s = unpack(x, n, n_p)
     x_dot, ds = empty_state(n, n_p)
@@ -632,4 +700,5 @@ def rhs(t, x, ep):
 
 __all__ = ["Work", "new_work", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
            "PlantParams", "PlantWork", "control_stage", "plant_stage", "safety_stage",
-           "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS"]
+           "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS",
+           "OPTIONAL", "optional_calls", "optional_used", "optional_signatures"]

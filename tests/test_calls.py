@@ -13,6 +13,7 @@ from flotilla.engine.layout import prepare
 from flotilla.engine.loop import Kernels, advance_at, evaluate_at, initial_state, kernels_for
 from flotilla.engine.layout import unpack
 from flotilla.engine.step import new_work, step_end, vehicle_stage
+from test_safety_engine import HEAD_ON
 
 _VEC = types.Array(types.float64, 1, "C")
 
@@ -87,6 +88,17 @@ def test_addresses_refuse_to_be_pickled():
             pickle.dumps(value)
 
 
+def _one_step(k, x, ep):
+    """evaluate_at then advance_at from (0, x) with the kernels k: the new state is finite.
+    Returns the work buffers."""
+    ws = new_work(ep, 0.01)
+    evaluate_at(k, 0.0, x, ep, ws)
+    x1 = np.full_like(x, np.nan)
+    advance_at(k, 0.0, x, x1, 0.01, 0.01, ws.wc, ep, ws)
+    assert np.isfinite(x1).all()
+    return ws
+
+
 def test_the_engine_step_through_its_kernels_is_the_one_the_loop_runs(short_paper):
     """advance_at / evaluate_at (what tests and tools call) with the kernels of ep; a wrong
     key stops the step before it runs; kernels are looked up once per type of ep."""
@@ -99,11 +111,7 @@ def test_the_engine_step_through_its_kernels_is_the_one_the_loop_runs(short_pape
         .params()[0])
     assert kernels_for(one) is k  # one agent types alike (engine.layout.writable)
     x = initial_state(p, **short_paper.initial())
-    ws = new_work(ep, 0.01)
-    evaluate_at(k, 0.0, x, ep, ws)
-    x1 = np.full_like(x, np.nan)
-    advance_at(k, 0.0, x, x1, 0.01, 0.01, ws.wc, ep, ws)
-    assert np.isfinite(x1).all()
+    ws = _one_step(k, x, ep)
     x2 = np.full_like(x, np.nan)
     with pytest.raises(RuntimeError, match="advance"):
         advance_at(k._replace(advance=Address(k.advance.address, k.advance.key ^ 1)), 0.0, x,
@@ -133,24 +141,9 @@ def test_the_loop_through_its_address_is_shared_and_checked(short_paper):
         run_chunk(x, 0, 3, 0.01, 1, ep, w, mon, bad)
 
 
-#: Two AUVs head-on (tests/test_safety_engine.py), with the safety filter.
-_FILTERED = """
-obstacle = []
-[simulation]
-duration = 2.0
-save_interval = 0.01
-[reference]
-position = [10.0, 0.0]
-velocity = [0.01, 0.0]
-[formation]
-offsets = [[10.0, 0.0], [-10.0, 0.0]]
-[initial]
-pose = [[0.0, 0.0, 0.0], [20.0, 0.3, 3.14159]]
-[planner]
-potential_gain = 0.0
-[safety]
-filter = "barrier"
-"""
+#: Two AUVs head-on (tests/test_safety_engine.py) for 2 s, with the safety filter.
+_FILTERED = (HEAD_ON.replace("duration = 30.0", "duration = 2.0")
+             + '\n[safety]\nfilter = "barrier"\n')
 
 
 def test_optional_stages_are_called_through_their_addresses_only_when_used(short_paper):
@@ -211,12 +204,7 @@ def test_each_optional_stage_a_scenario_runs_is_looked_up(case, stages):
     ep = prepare(p)
     k = kernels_for(ep, w)
     assert [name for i, name in enumerate(OPTIONAL) if k.optional[2 * i] != 0] == stages
-    x = initial_state(p, **sc.initial())
-    ws = new_work(ep, 0.01)
-    evaluate_at(k, 0.0, x, ep, ws)
-    x1 = np.full_like(x, np.nan)
-    advance_at(k, 0.0, x, x1, 0.01, 0.01, ws.wc, ep, ws)
-    assert np.isfinite(x1).all()
+    _one_step(k, initial_state(p, **sc.initial()), ep)
 
 
 @njit(error_model="numpy", _nrt=False)

@@ -90,8 +90,9 @@ def kernels_of(ep, w_type, mon_type) -> Kernels:
     wrapper hands :func:`run_chunk`).
 
     When the step is not cached, a helper process compiles :func:`advance` while this one
-    compiles :func:`chunk_loop`, :func:`run_chunk` and then :func:`evaluate`, whose callees
-    the helper has cached by then (:mod:`flotilla.engine.warmup`)."""
+    compiles :func:`chunk_loop`, :func:`run_chunk`, then :func:`evaluate`, whose callees
+    the helper has cached by then (:mod:`flotilla.engine.warmup`), and the optional stages
+    ep runs (:func:`~flotilla.engine.step.optional_calls`)."""
     key = (typeof(ep), w_type, mon_type, optional_used(ep))
     got = _KERNELS.get(key)
     if got is not None:

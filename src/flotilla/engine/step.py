@@ -467,7 +467,8 @@ def thrusters(y, sp, sw, k):
     """M^-1 tau, the acceleration the thrusters apply for the command sw.acc = M^-1 mu
     (vehicles.actuators), into sw.acc_app: sat(tau_a) with a lag (tau_a_dot into k), sat(mu)
     with limits (without, the caller uses sw.acc itself: vehicles.actuators.applied); with
-    anti-windup the auxiliary system's zeta_dot into k. Called, not inlined, and only with
+    anti-windup the auxiliary system's zeta_dot into k. Called through its address
+    (:data:`OPTIONAL`), not inlined, and only with
     limits, a lag or anti-windup; sp, sw: :class:`PlantParams`, :class:`PlantWork`. A lag
     implies ``use_limits`` (engine.layout.prepare sets it): the caller then applies
     sw.acc_app."""
@@ -504,7 +505,8 @@ def evaluate(t, x, ep, ws):
 def held_inputs(t, s, ep, ws):
     """What is held over the step from t: the sensors' noise sample (white + the state's bias;
     vehicles.sensors) and the current over ground (the state's variation; ocean.current).
-    Called, and only with one of them (:func:`step_end`, :func:`evaluate`): inlined, with
+    Called through its address (:data:`OPTIONAL`), and only with one of them
+    (:func:`step_end`, :func:`evaluate`): inlined, with
     :func:`step_discrete`, a cold compile measured 62.7-64.6 s against 62.1 s called."""
     if ep.use_sensors:
         measurement_noise(t, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
@@ -518,8 +520,8 @@ def held_inputs(t, s, ep, ws):
 @jit_inner
 def step_discrete(t, t_new, s_new, ep):
     """The discrete states from t to t_new in s_new (which holds them at t): the sensors'
-    bias and the current's variation, stepped exactly when a new sample begins. Called, and
-    only with one of them."""
+    bias and the current's variation, stepped exactly when a new sample begins. Called
+    through its address (:data:`OPTIONAL`), and only with one of them."""
     if ep.use_bias:
         step_bias(t, t_new, ep.sensor_rate, ep.sensor_seed, ep.bias_std, ep.bias_decay,
                   s_new.sensor_bias)

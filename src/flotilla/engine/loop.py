@@ -105,7 +105,8 @@ def kernels_of(ep, w_type, mon_type) -> Kernels:
 
 
 def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
-    """:func:`kernels_of` the first time for these types."""
+    """:func:`kernels_of` the first time for these types and the optional stages ep runs
+    (the step's addresses once per type of EngineParams: _STEPS)."""
     adv, ev = step_signatures(ep_type)
     f64, i64 = types.float64, types.int64
     step = _STEPS.get(ep_type)

@@ -119,6 +119,20 @@ def unpack(x, n, n_rbf):
                  windup, sensor_bias, current_offset)
 
 
+@jit_stage
+def agents_of(s, first, count):
+    """The :class:`State` views of agents first .. first + count - 1 of s (the same memory; the
+    fleet's discrete state ``current_offset`` as it is): a block of agents of the step
+    (engine.step). Slices of the leading axis keep the views C-contiguous, so the block's
+    State has the type of the whole one."""
+    end = first + count
+    return State(s.pose[first:end], s.velocity[first:end], s.vsp_position[first:end],
+                 s.vsp_velocity[first:end], s.psi_d[first:end], s.nu_e[first:end],
+                 s.nu_g[first:end], s.nu_hat[first:end], s.weights[first:end],
+                 s.integrals[first:end], s.thrust[first:end], s.windup[first:end],
+                 s.sensor_bias[first:end], s.current_offset)
+
+
 @jit_alloc
 def empty_state(n, n_rbf):
     """A zero flat vector and its :class:`State` views."""
@@ -397,11 +411,39 @@ class EngineParams(NamedTuple):
     safety_obstacles: bool
     safety_robust: float  #: m/s^2
     safety_spem: bool  #: predict the acceleration with the SPEM's correction (eq. 53) too
+    #: agents per block of the vehicles' stages (engine.step, :func:`agent_block`); N: one block
+    agent_block: int
 
 
-def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams:
+#: The most bytes a block of agents should touch in one step (:func:`agent_block`): within the
+#: last-level cache of one core's share (measured on the 2-core AMD EPYC before blocks: a
+#: fleet of 300, 3.9 MB a step, ran at 3.8 us per agent and step, one of 1000 at 5.8 us).
+BLOCK_BYTES = 2 * 2 ** 20
+
+
+def agent_block(n: int, n_rbf: int, whole_fleet: bool) -> int:
+    """Agents per block of the vehicles' stages (engine.step): N (one block) when the fleet's
+    step touches at most :data:`BLOCK_BYTES` or a feature needs the whole fleet at once
+    (``whole_fleet``: the safety filter couples the agents' commands; the sensors' noise and the
+    current's variation are drawn for all agents between two steps); otherwise the fewest
+    blocks within it (at least 32 agents a block, which is more than the budget for P > 800),
+    of equal size: ceil(N / blocks) (the last block ends at agent N and may
+    overlap the one before it, whose agents it then computes again, bit for bit). An agent's
+    step touches about 8 (10 P + 150) bytes: the features of four stages (4 P), its weights
+    before and after (6 P) and some 150 rows of stage signals."""
+    if whole_fleet:
+        return n
+    largest = max(32, BLOCK_BYTES // (8 * (10 * n_rbf + 150)))
+    blocks = -(-n // largest)
+    return -(-n // blocks)
+
+
+def prepare(p, cell_min: int = CELL_MIN, separable: bool = True,
+            block: int | None = None) -> EngineParams:
     """The :class:`EngineParams` of ``p`` (Params). ``cell_min``: fleets this large use the
-    cell list; ``separable=False`` forces the direct RBF form (tests)."""
+    cell list; ``separable=False`` forces the direct RBF form (tests); ``block``: agents per
+    block of the vehicles' stages instead of :func:`agent_block`'s (tests: any block gives the
+    same numbers bit for bit), at most N."""
     from ..learning.grid import grid_axes
 
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
@@ -414,9 +456,16 @@ def prepare(p, cell_min: int = CELL_MIN, separable: bool = True) -> EngineParams
     mass = agents(p.mass)
     with np.errstate(divide="ignore", over="ignore"):  # a zero or tiny mass gives inf (diverges)
         inv_mass = f64(1.0 / mass)
+    world = _world_fields(p, f64)
     ep = EngineParams(*_paper_fields(p, f64, agents, mass, inv_mass, axes, au, av, ar,
-                                     cell_min, n), *_world_fields(p, f64))
-    return writable(ep)
+                                     cell_min, n), *world, 0)
+    whole = ep.use_safety or ep.use_sensors or ep.use_variation
+    if block is None:
+        block = agent_block(n, p.rbf_centres.shape[0], whole)
+    elif not (1 <= block <= n) or (whole and block != n):
+        raise ValueError(f"block = {block}: agents per block must be 1..{n}, and {n} with the "
+                         "safety filter, sensors or a varying current")
+    return writable(ep._replace(agent_block=int(block)))
 
 
 def writable(value):
@@ -506,7 +555,7 @@ def _slot_fields(p, f64):
             float(p.safety_robust), bool(p.safety_prediction == 1))
 
 
-__all__ = ["State", "writable", "copy_into", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
+__all__ = ["State", "agents_of", "agent_block", "BLOCK_BYTES", "writable", "copy_into", "INTEGRALS", "state_size", "unpack", "empty_state", "Monitor", "new_monitor",
            "Record", "new_record", "truncate", "concat_records", "EngineParams", "prepare",
            "OK", "LEFT_FUNNEL", "ENTERED_OBSTACLE", "VSP_STALLED", "DIVERGED", "COLLISION",
            "KIND_NAMES", "COLLISION_CAPACITY",

@@ -136,7 +136,7 @@ def _look_up(ep, ep_type, w_type, mon_type) -> Kernels:
 @jit_stage
 def hand_over(kernels, ws):
     """The addresses of the step's optional stages into ws.calls, where the step reads them
-    (``vehicle_stage``, ``plant_stage``, ``evaluate``, ``step_end`` of
+    (``advance``, ``vehicle_stage``, ``plant_stage``, ``evaluate``, ``fleet_end`` of
     :mod:`flotilla.engine.step`): before the first stage of a chunk, and in
     :func:`advance_at`, :func:`evaluate_at`. A stage whose address is missing (a shorter
     array) keeps [0, 0], which its call refuses (``RuntimeError``)."""

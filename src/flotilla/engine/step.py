@@ -46,9 +46,10 @@ from ..vehicles.actuators import applied, lag_rate, saturate, saturate_thrust
 from ..vehicles.auv3dof import dynamics, kinematics, uncertainty
 from ..vehicles.sensors import add_bias, keep_inside, measure, measurement_noise, step_bias
 from .calls import address_of, call_void_at, return_type
-from ..vmath import cos_sin, jit_alloc, jit_inner, jit_stage
+from ..vmath import cos_sin, jit, jit_alloc, jit_inner, jit_stage, view
 from .layout import (INTEG, NU, NU_E, NU_G, NU_HAT, NV, NVSP, POSE, THRUST, VSP_P, VSP_PSI,
-                     VSP_Q, WINDUP, empty_state, load_vehicles, load_vsps, store_vehicles, store_vsps, unpack)
+                     VSP_Q, WINDUP, agents_of, empty_state, load_vehicles, load_vsps,
+                     store_vehicles, store_vsps, unpack)
 
 #: Sub-steps of a step re-integrated after it turned the state non-finite (engine.loop).
 SUBSTEPS = 16
@@ -58,8 +59,9 @@ SUBSTEPS = 16
 #: ([address, key] of stage i at 2 i, put there by engine.loop.hand_over), so that a run
 #: without the feature neither compiles their code nor links it into the step
 #: (:func:`optional_calls`).
-OPTIONAL = ("safety_stage", "thrusters", "held_inputs", "step_discrete")
-SAFETY, THRUSTERS, HELD, DISCRETE = range(0, 2 * len(OPTIONAL), 2)
+OPTIONAL = ("safety_stage", "thrusters", "held_inputs", "step_discrete", "advance_blocks",
+            "scatter_blocks")
+SAFETY, THRUSTERS, HELD, DISCRETE, BLOCKED, SCATTER = range(0, 2 * len(OPTIONAL), 2)
 
 
 class Work(NamedTuple):
@@ -122,10 +124,137 @@ class Work(NamedTuple):
     safe_b: np.ndarray  #: (M,)
     safe_d: np.ndarray  #: (2, N) the SPEM's correction added to f_hat (safety.prediction)
     calls: np.ndarray  #: (2 len(OPTIONAL),) int64 [address, key] of each optional stage
+    mass: np.ndarray  #: (3, N) the agents' M (ep.mass itself), what the plant reads
+    inv_mass: np.ndarray  #: (3, N) M^-1
+    damp_lin: np.ndarray  #: (3, N)
+    damp_quad: np.ndarray  #: (3, N)
+    blocks: "Blocks"  #: the buffers of each block of agents (:class:`Blocks`)
+
+
+class Blocks(NamedTuple):
+    """The vehicles' stage buffers of each block of B = ep.agent_block agents
+    (engine.layout.agent_block): row b of ``buffers`` holds block b's arrays one after the
+    other, seen as the :class:`Work` fields of the same names by :func:`block_view` (the
+    order of :func:`block_arrays`). While a block's four RK4 stages and its weight update run
+    (:func:`advance_blocks`), its stages, weights and features stay in the cache. Empty for a
+    fleet of one block, which the step runs on the Work itself (:func:`advance`)."""
+
+    starts: np.ndarray  #: (blocks,) int64 first agent of each block: min(b B, N - B)
+    buffers: np.ndarray  #: (blocks, L) the blocks' arrays, L = block_length(ep, B)
+    size: int  #: B
+
+
+class BlockArrays(NamedTuple):
+    """The arrays of one block (B agents), in their order in a row of Blocks.buffers."""
+
+    vs: np.ndarray  #: (4, 5, B) the block's VSP stage values (copied from the fleet's)
+    dv: np.ndarray  #: (4, 5, B)
+    y: np.ndarray  #: (NV, B)
+    ys: np.ndarray  #: (NV, B)
+    kk: np.ndarray  #: (4, NV, B)
+    cos: np.ndarray  #: (B,)
+    sin: np.ndarray
+    e: np.ndarray  #: (3, B)
+    z: np.ndarray
+    h_inv: np.ndarray
+    nu_c: np.ndarray
+    e2: np.ndarray
+    acc: np.ndarray
+    f: np.ndarray
+    f_hat: np.ndarray
+    chi: np.ndarray
+    acc_app: np.ndarray
+    nu_cur: np.ndarray
+    nu_r: np.ndarray
+    nu_cz: np.ndarray
+    mass: np.ndarray  #: (3, B) the block's agents' M
+    inv_mass: np.ndarray
+    damp_lin: np.ndarray
+    damp_quad: np.ndarray
+    gu: np.ndarray  #: (4, n_u, B)
+    gv: np.ndarray
+    gr: np.ndarray
+    phi: np.ndarray  #: (4, B, P)
+    dots: np.ndarray  #: (4, B)
+    g: np.ndarray  #: (4, 3, B)
+
+
+@jit_stage
+def block_length(n_u, n_v, n_r, n_p, b):
+    """Length of a row of Blocks.buffers: the arrays of :class:`BlockArrays` for b agents."""
+    return b * (2 * 4 * NVSP + 2 * NV + 4 * NV + 2 + 17 * 3 + 4 * (n_u + n_v + n_r) + 4 * n_p
+                + 4 + 12)
+
+
+@jit_stage
+def block_arrays(row, n_u, n_v, n_r, n_p, b):
+    """The :class:`BlockArrays` of b agents in ``row`` (a row of Blocks.buffers: views, no
+    copy)."""
+    o = np.int64(0)
+    vs = view(row[o:o + 4 * NVSP * b], (4, NVSP, b))
+    o += 4 * NVSP * b
+    dv = view(row[o:o + 4 * NVSP * b], (4, NVSP, b))
+    o += 4 * NVSP * b
+    y = view(row[o:o + NV * b], (NV, b))
+    o += NV * b
+    ys = view(row[o:o + NV * b], (NV, b))
+    o += NV * b
+    kk = view(row[o:o + 4 * NV * b], (4, NV, b))
+    o += 4 * NV * b
+    cos = row[o:o + b]
+    sin = row[o + b:o + 2 * b]
+    o += 2 * b
+    # the 17 arrays of (3, b)
+    e = view(row[o:o + 3 * b], (3, b))
+    z = view(row[o + 3 * b:o + 6 * b], (3, b))
+    h_inv = view(row[o + 6 * b:o + 9 * b], (3, b))
+    nu_c = view(row[o + 9 * b:o + 12 * b], (3, b))
+    e2 = view(row[o + 12 * b:o + 15 * b], (3, b))
+    acc = view(row[o + 15 * b:o + 18 * b], (3, b))
+    f = view(row[o + 18 * b:o + 21 * b], (3, b))
+    f_hat = view(row[o + 21 * b:o + 24 * b], (3, b))
+    chi = view(row[o + 24 * b:o + 27 * b], (3, b))
+    acc_app = view(row[o + 27 * b:o + 30 * b], (3, b))
+    nu_cur = view(row[o + 30 * b:o + 33 * b], (3, b))
+    nu_r = view(row[o + 33 * b:o + 36 * b], (3, b))
+    nu_cz = view(row[o + 36 * b:o + 39 * b], (3, b))
+    mass = view(row[o + 39 * b:o + 42 * b], (3, b))
+    inv_mass = view(row[o + 42 * b:o + 45 * b], (3, b))
+    damp_lin = view(row[o + 45 * b:o + 48 * b], (3, b))
+    damp_quad = view(row[o + 48 * b:o + 51 * b], (3, b))
+    o += 51 * b
+    gu = view(row[o:o + 4 * n_u * b], (4, n_u, b))
+    o += 4 * n_u * b
+    gv = view(row[o:o + 4 * n_v * b], (4, n_v, b))
+    o += 4 * n_v * b
+    gr = view(row[o:o + 4 * n_r * b], (4, n_r, b))
+    o += 4 * n_r * b
+    phi = view(row[o:o + 4 * n_p * b], (4, b, n_p))
+    o += 4 * n_p * b
+    dots = view(row[o:o + 4 * b], (4, b))
+    o += 4 * b
+    g = view(row[o:o + 12 * b], (4, 3, b))
+    return BlockArrays(vs, dv, y, ys, kk, cos, sin, e, z, h_inv, nu_c, e2, acc, f, f_hat, chi,
+                       acc_app, nu_cur, nu_r, nu_cz, mass, inv_mass, damp_lin, damp_quad, gu,
+                       gv, gr, phi, dots, g)
+
+
+@jit_stage
+def block_arrays_of(ws, b):
+    """The :class:`BlockArrays` of block b of the Work ws."""
+    k = ws.blocks
+    return block_arrays(k.buffers[b], ws.gu.shape[1], ws.gv.shape[1], ws.gr.shape[1],
+                        ws.phi.shape[2], k.size)
 
 
 @jit_alloc
 def new_work(ep, dt):
+    """The :class:`Work` of a chunk for ep and the step dt, with its :class:`Blocks` (none for
+    a fleet of one block). With blocks, the Work's per-agent arrays hold the fleet's first
+    stage of a chunk (:func:`evaluate`, then copied into the blocks: :func:`scatter_blocks`)
+    and, after each step, the signals the monitors and the record read (e1, nu_c, M^-1 mu,
+    M^-1 tau, f, W^T phi, chi: :func:`gather_signals`); the others keep the chunk's first
+    stage."""
     n = ep.slot_offset.shape[1]
     n_p = ep.centres.shape[0]
     z3 = np.zeros((3, n))
@@ -148,7 +277,126 @@ def new_work(ep, dt):
                 np.zeros(n, np.int64),
                 np.zeros((scratch_rows(n, ep.obstacles.shape[0], True, np.inf), 2)),
                 np.zeros(scratch_rows(n, ep.obstacles.shape[0], True, np.inf)),
-                np.zeros((2, n)), np.zeros(2 * len(OPTIONAL), np.int64))
+                np.zeros((2, n)), np.zeros(2 * len(OPTIONAL), np.int64), ep.mass, ep.inv_mass,
+                ep.damp_lin, ep.damp_quad, new_blocks(ep))
+
+
+@jit
+def copy_agents(src, first, dst):
+    """dst[..., j] = src[..., first + j]: agents first .. first + B - 1 of src (rows, N) into
+    dst (rows, B)."""
+    for a in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[a, j] = src[a, first + j]
+
+
+@jit_alloc
+def new_blocks(ep):
+    """The :class:`Blocks` of ep: ceil(N / B) blocks of B = ep.agent_block agents, the agents'
+    masses and damping copied in; none (empty arrays) when B = N."""
+    n = ep.slot_offset.shape[1]
+    size = min(ep.agent_block, n)
+    nb = 0 if size == n else (n + size - 1) // size
+    starts = np.zeros(nb, np.int64)
+    for b in range(nb):
+        starts[b] = min(b * size, n - size)
+    length = block_length(ep.axis_u.shape[0], ep.axis_v.shape[0], ep.axis_r.shape[0],
+                          ep.centres.shape[0], size)
+    blocks = Blocks(starts, np.zeros((nb, length if nb > 0 else 0)), size)
+    for b in range(nb):
+        k = block_arrays(blocks.buffers[b], ep.axis_u.shape[0], ep.axis_v.shape[0],
+                         ep.axis_r.shape[0], ep.centres.shape[0], size)
+        copy_agents(ep.mass, starts[b], k.mass)
+        copy_agents(ep.inv_mass, starts[b], k.inv_mass)
+        copy_agents(ep.damp_lin, starts[b], k.damp_lin)
+        copy_agents(ep.damp_quad, starts[b], k.damp_quad)
+    return blocks
+
+
+@jit_stage
+def block_view(ws, b):
+    """The :class:`Work` of block b: its arrays from ws.blocks (:func:`block_arrays_of`), the
+    fleet's from ws (VSP stages' cells, obstacles and slots, the sensors', the safety
+    filter's: with more than one block no stage uses these, engine.layout.agent_block)."""
+    k = block_arrays_of(ws, b)
+    return Work(vs=k.vs, dv=k.dv, rep=ws.rep, y=k.y, ys=k.ys, kk=k.kk, cos=k.cos, sin=k.sin,
+                e=k.e, z=k.z, h_inv=k.h_inv, nu_c=k.nu_c, e2=k.e2, acc=k.acc, f=k.f,
+                f_hat=k.f_hat, chi=k.chi, gu=k.gu, gv=k.gv, gr=k.gr, phi=k.phi, dots=k.dots,
+                gvr=ws.gvr, g=k.g, cells=ws.cells, wc=ws.wc, wc_sub=ws.wc_sub,
+                acc_app=k.acc_app, nu_cur=k.nu_cur, nu_r=k.nu_r, noise=ws.noise,
+                pose_m=ws.pose_m, nu_m=ws.nu_m, cos_m=ws.cos_m, sin_m=ws.sin_m, e_raw=ws.e_raw,
+                e_m=ws.e_m, nu_cz=k.nu_cz, current=ws.current, pair_i=ws.pair_i,
+                pair_j=ws.pair_j, pair_d=ws.pair_d, obstacles=ws.obstacles,
+                obstacle_velocity=ws.obstacle_velocity, slot_q=ws.slot_q, slot_p=ws.slot_p,
+                slot_a=ws.slot_a, safe_x=ws.safe_x, safe_v=ws.safe_v, safe_a=ws.safe_a,
+                safe_out=ws.safe_out, safe_status=ws.safe_status, safe_G=ws.safe_G,
+                safe_b=ws.safe_b, safe_d=ws.safe_d, calls=ws.calls, mass=k.mass,
+                inv_mass=k.inv_mass, damp_lin=k.damp_lin, damp_quad=k.damp_quad,
+                blocks=ws.blocks)
+
+
+@jit_stage
+def block_count(ws):
+    """The number of blocks of agents the vehicles' stages run in."""
+    return ws.blocks.starts.shape[0]
+
+
+@jit_stage
+def block_vsps(ws, wb, first, stages):
+    """The VSP stage values and derivatives of stages 0 .. stages - 1 of the block wb's agents
+    (from agent ``first``) from the fleet's ws."""
+    for s in range(stages):
+        for r in range(NVSP):
+            for j in range(wb.vs.shape[2]):
+                wb.vs[s, r, j] = ws.vs[s, r, first + j]
+                wb.dv[s, r, j] = ws.dv[s, r, first + j]
+
+
+@jit_stage
+def gather_signals(wb, ws, first):
+    """The block wb's signals of its first stage that the monitors and the record read (e1,
+    nu_c, M^-1 mu, M^-1 tau, f, W^T phi, chi) into the fleet's ws, from agent ``first``."""
+    for a in range(3):
+        for j in range(wb.e.shape[1]):
+            i = first + j
+            ws.e[a, i] = wb.e[a, j]
+            ws.nu_c[a, i] = wb.nu_c[a, j]
+            ws.acc[a, i] = wb.acc[a, j]
+            ws.acc_app[a, i] = wb.acc_app[a, j]
+            ws.f[a, i] = wb.f[a, j]
+            ws.f_hat[a, i] = wb.f_hat[a, j]
+            ws.chi[a, i] = wb.chi[a, j]
+
+
+@jit_inner
+def scatter_blocks(ws):
+    """The fleet's first stage (:func:`evaluate` on the fleet's arrays of ws) into each block
+    of ws.blocks: every per-agent array of :class:`BlockArrays` but the VSPs' (copied at each
+    step) and the masses (constant). Called through its address (:data:`OPTIONAL`), and only
+    with blocks."""
+    for b in range(block_count(ws)):
+        k = block_arrays_of(ws, b)
+        i0 = ws.blocks.starts[b]
+        copy_agents(ws.y, i0, k.y)
+        copy_agents(ws.ys, i0, k.ys)
+        for s in range(4):
+            copy_agents(ws.kk[s], i0, k.kk[s])
+            copy_agents(ws.gu[s], i0, k.gu[s])
+            copy_agents(ws.gv[s], i0, k.gv[s])
+            copy_agents(ws.gr[s], i0, k.gr[s])
+            copy_agents(ws.g[s], i0, k.g[s])
+            for j in range(k.phi.shape[1]):
+                k.dots[s, j] = ws.dots[s, i0 + j]
+                for p in range(k.phi.shape[2]):
+                    k.phi[s, j, p] = ws.phi[s, i0 + j, p]
+        for j in range(k.cos.shape[0]):
+            k.cos[j] = ws.cos[i0 + j]
+            k.sin[j] = ws.sin[i0 + j]
+        for src, dst in ((ws.e, k.e), (ws.z, k.z), (ws.h_inv, k.h_inv), (ws.nu_c, k.nu_c),
+                         (ws.e2, k.e2), (ws.acc, k.acc), (ws.f, k.f), (ws.f_hat, k.f_hat),
+                         (ws.chi, k.chi), (ws.acc_app, k.acc_app), (ws.nu_cur, k.nu_cur),
+                         (ws.nu_r, k.nu_r), (ws.nu_cz, k.nu_cz)):
+            copy_agents(src, i0, dst)
 
 
 @jit_inner
@@ -299,9 +547,10 @@ class PlantWork(NamedTuple):
 
 
 @jit_stage
-def plant_params(ep):
-    """The :class:`PlantParams` of ep (no copy)."""
-    return PlantParams(ep.mass, ep.inv_mass, ep.damp_lin, ep.damp_quad, ep.max_force,
+def plant_params(ep, ws):
+    """The :class:`PlantParams` of ep (no copy), the agents' masses and damping those of the
+    Work ws (those of its block of agents)."""
+    return PlantParams(ws.mass, ws.inv_mass, ws.damp_lin, ws.damp_quad, ep.max_force,
                        ep.max_rate, ep.kr, ep.k3, ep.kc3_lx, ep.c_lx, ep.use_sensors,
                        ep.use_windup, ep.use_limits, ep.use_lag, ep.use_current, ep.thrust_tau,
                        ep.windup_gain, ep.windup_threshold, ep.windup_chen)
@@ -391,7 +640,7 @@ def vehicle_stage(s, t, m, m_dot, y, weights, wc, ep, ws):
     control_stage(s, t, m, m_dot, y, weights, wc, ep, ws)
     if ep.use_safety:  # the least change of the command that keeps the barriers
         call_void_at(safety_stage, ws.calls[SAFETY], ws.calls[SAFETY + 1], (t, y, ep, ws))
-    plant_stage(s, t, y, plant_params(ep), plant_work(ws))
+    plant_stage(s, t, y, plant_params(ep, ws), plant_work(ws))
 
 
 @jit_stage
@@ -494,11 +743,13 @@ def evaluate(t, x, ep, ws):
     v = ws.vs[first]
     load_vsps(s, v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI])
     vsp_stage(first, t, ep, ws)
-    load_vehicles(s, ws.y)
     m, m_dot = funnel(t, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
     if ep.use_sensors or ep.use_variation:
         call_void_at(held_inputs, ws.calls[HELD], ws.calls[HELD + 1], (t, s, ep, ws))
+    load_vehicles(s, ws.y)
     vehicle_stage(first, t, m, m_dot, ws.y, s.weights, ws.wc, ep, ws)
+    if ws.blocks.starts.shape[0] > 0:  # the first stage into the blocks, which the step uses
+        call_void_at(scatter_blocks, ws.calls[SCATTER], ws.calls[SCATTER + 1], (ws,))
 
 
 @jit_inner
@@ -534,17 +785,18 @@ def step_discrete(t, t_new, s_new, ep):
 def advance(t, x, x_new, h, t_new, wc, ep, ws):
     """One RK4 step of length h from (t, x), given its first stage in ws (:func:`evaluate`),
     into x_new; then the first stage of the next step at (t_new, x_new) into ws (t_new = t + h
-    as the loop computes it, (k + 1) dt). ``wc`` = weight_coefficients(h)."""
+    as the loop computes it, (k + 1) dt). ``wc`` = weight_coefficients(h). A fleet in more
+    than one block of agents (ws.blocks) is stepped by :func:`advance_blocks` instead, called
+    through its address (:data:`OPTIONAL`)."""
+    if ws.blocks.starts.shape[0] > 0:
+        call_void_at(advance_blocks, ws.calls[BLOCKED], ws.calls[BLOCKED + 1],
+                     (t, x, x_new, h, t_new, wc, ep, ws))
+        return
     n = ep.slot_offset.shape[1]
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    for s in range(1, 4):
-        rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
-        vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
-    rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
-    v = ws.vs[0]
-    store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
+    vsp_steps(t, h, s_new, ep, ws)
     for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
         if j < 3:
             s = j + 1
@@ -559,15 +811,92 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
 
 
 @jit_stage
+def vsp_steps(t, h, s_new, ep, ws):
+    """The VSPs' stages 1-3 of the step from t (their first in ws.dv[0]), their RK4
+    combination into ws.vs[0] and s_new (eqs. 42-47 for the whole fleet: the potential fields
+    couple the agents)."""
+    for s in range(1, 4):
+        rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
+        vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
+    rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
+    v = ws.vs[0]
+    store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
+
+
+@jit_inner
+def advance_blocks(t, x, x_new, h, t_new, wc, ep, ws):
+    """:func:`advance` for a fleet in blocks of agents (:class:`Blocks`, from
+    engine.layout.agent_block), so that each block's stages, weights and features stay in
+    the cache: the VSPs' stages, their combination and the first VSP stage of the next step
+    for the whole fleet; then, block by block, the vehicles' stages 1-3, their RK4
+    combination and weight update (:func:`block_end`) and the first stage of the next step,
+    whose signals the monitors and the record read go to the fleet's arrays
+    (:func:`gather_signals`). The vehicles of different agents interact only through the
+    VSPs, so every agent's numbers are those of :func:`advance` bit for bit
+    (tests/test_blocks.py; the one exception, in a run already failing: vmath.cos_sin falls
+    back to libm for a whole block when one of its headings is not finite or beyond
+    TRIG_MAX). Called through its address (:data:`OPTIONAL`), and only with
+    more than one block: a paper-sized fleet neither compiles nor links it."""
+    n = ep.slot_offset.shape[1]
+    n_p = ep.centres.shape[0]
+    s_old = unpack(x, n, n_p)
+    s_new = unpack(x_new, n, n_p)
+    vsp_steps(t, h, s_new, ep, ws)
+    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    vsp_stage(first, t_new, ep, ws)  # every VSP at t_new is in s_new
+    nb = block_count(ws)
+    size = ws.blocks.size
+    for b in range(nb):
+        wb, i0 = block_view(ws, b), ws.blocks.starts[b]
+        so = agents_of(s_old, i0, size)
+        sn = agents_of(s_new, i0, size)
+        block_vsps(ws, wb, i0, 4)
+        for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
+            if j < 3:
+                s = j + 1
+                rk4_stage(wb.y, wb.kk[j], RK4_NODES[s] * h, wb.ys)
+                ts, y, weights = t + RK4_NODES[s] * h, wb.ys, so.weights
+            else:
+                s = j - 3
+                block_end(h, wc, so, sn, ep, wb)
+                if b == nb - 1:
+                    fleet_end(t, t_new, s_old, s_new, ep, ws)
+                ts, y, weights = t_new, wb.y, sn.weights
+            m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+            vehicle_stage(s, ts, m, m_dot, y, weights, wc, ep, wb)
+        gather_signals(wb, ws, i0)
+
+
+@jit_stage
+def block_end(h, wc, s_old, s_new, ep, wb):
+    """The end of a step of length h for the block of agents wb (s_old, s_new: its State
+    views before and after): the vehicles' RK4 combination into wb.y and s_new and the
+    weights' closed form (eq. 54)."""
+    rk4_combine(wb.y, wb.kk, h, wb.y)
+    weight_update(s_old.weights, s_new.weights, wb.phi, wb.g, wc, ep.lam)
+    store_vehicles(wb.y, s_new)
+
+
+@jit_stage
 def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
     """The end of the step from t to t_new = t + h: the vehicles' RK4 combination into ws.y
-    and s_new, the weights' closed form (eq. 54), the discrete states carried and stepped;
-    then what the first stage of the next step needs before its vehicle stage: the VSPs'
-    stage at t_new (every new VSP value is in s_new) and the inputs held over the step."""
+    and s_new, the weights' closed form (eq. 54) (:func:`block_end`); then what the first
+    stage of the next step needs before its vehicle stage: the VSPs' stage at t_new (every
+    new VSP value is in s_new), the discrete states and the inputs held over the step
+    (:func:`fleet_end`)."""
+    block_end(h, wc, s_old, s_new, ep, ws)
+    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    vsp_stage(first, t_new, ep, ws)
+    fleet_end(t, t_new, s_old, s_new, ep, ws)
+
+
+@jit_stage
+def fleet_end(t, t_new, s_old, s_new, ep, ws):
+    """The end of the step from t to t_new for the whole fleet, after the vehicles' RK4
+    combination: the discrete states carried and stepped, then the inputs held over the next
+    step, which its first vehicle stage needs (with them, one block of agents:
+    engine.layout.agent_block)."""
     n = ep.slot_offset.shape[1]
-    rk4_combine(ws.y, ws.kk, h, ws.y)
-    weight_update(s_old.weights, s_new.weights, ws.phi, ws.g, wc, ep.lam)
-    store_vehicles(ws.y, s_new)
     for i in range(n):  # the discrete states, carried
         for a in range(6):
             s_new.sensor_bias[i, a] = s_old.sensor_bias[i, a]
@@ -576,8 +905,6 @@ def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
     if ep.use_bias or ep.use_variation:
         call_void_at(step_discrete, ws.calls[DISCRETE], ws.calls[DISCRETE + 1],
                      (t, t_new, s_new, ep))
-    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
-    vsp_stage(first, t_new, ep, ws)
     if ep.use_sensors or ep.use_variation:
         call_void_at(held_inputs, ws.calls[HELD], ws.calls[HELD + 1], (t_new, s_new, ep, ws))
 
@@ -591,8 +918,10 @@ _OPTIONAL_CALLS: dict = {}  # (type of EngineParams, stages used) -> ws.calls
 
 def optional_used(ep) -> tuple:
     """Which of the :data:`OPTIONAL` stages ep runs (bools, in that order)."""
+    blocks = bool(ep.agent_block < ep.slot_offset.shape[1])
     return (bool(ep.use_safety), bool(ep.use_limits or ep.use_windup),
-            bool(ep.use_sensors or ep.use_variation), bool(ep.use_bias or ep.use_variation))
+            bool(ep.use_sensors or ep.use_variation), bool(ep.use_bias or ep.use_variation),
+            blocks, blocks)
 
 
 def optional_calls(ep) -> np.ndarray:
@@ -606,7 +935,8 @@ def optional_calls(ep) -> np.ndarray:
     got = _OPTIONAL_CALLS.get((ep_type, used))
     if got is None:
         calls = np.zeros(2 * len(OPTIONAL), np.int64)
-        functions = (safety_stage, thrusters, held_inputs, step_discrete)
+        functions = (safety_stage, thrusters, held_inputs, step_discrete, advance_blocks,
+                     scatter_blocks)
         for i, (function, argtypes) in enumerate(zip(functions, optional_signatures(ep_type))):
             if used[i]:
                 calls[2 * i:2 * i + 2] = address_of(function, argtypes, returns_nothing=True)
@@ -621,12 +951,14 @@ def optional_signatures(ep_type):
     ws_type = return_type(new_work, (ep_type, f64))
     y_type = ws_type.types[ws_type.fields.index("ys")]  # the (NV, N) stage values; kk[s] alike
     s_type = return_type(unpack, (VECTOR, types.int64, types.int64))
-    sp_type = types.NamedTuple([ep_type.types[ep_type.fields.index(f)]
-                                for f in PlantParams._fields], PlantParams)
+    sp_type = types.NamedTuple([(ws_type if f in ws_type.fields else ep_type).types[
+        (ws_type if f in ws_type.fields else ep_type).fields.index(f)]
+        for f in PlantParams._fields], PlantParams)
     sw_type = types.NamedTuple([ws_type.types[ws_type.fields.index(f)]
                                 for f in PlantWork._fields], PlantWork)
     return ((f64, y_type, ep_type, ws_type), (y_type, sp_type, sw_type, y_type),
-            (f64, s_type, ep_type, ws_type), (f64, f64, s_type, ep_type))
+            (f64, s_type, ep_type, ws_type), (f64, f64, s_type, ep_type),
+            step_signatures(ep_type)[0], (ws_type,))
 
 
 def step_signatures(ep_type):
@@ -663,10 +995,14 @@ def rhs(t, x, ep):
     weight law (eq. 54) written as printed (:func:`flotilla.learning.composite.weight_rate`).
     For tests and for users who integrate the closed loop with a solver of their own. ``t`` is
     taken as a float and ``x`` as a writable float64 vector (copied when it is not one), the
-    types the step's optional stages are compiled for."""
+    types the step's optional stages are compiled for. It evaluates the fleet as one block of
+    agents (engine.layout.agent_block), the same numbers bit for bit."""
     x = np.asarray(x, dtype=np.float64)
     if not (x.flags.c_contiguous and x.flags.writeable):
         x = x.copy()
+    n = ep.slot_offset.shape[1]
+    if ep.agent_block != n:  # one block: every signal of the stage in the whole Work
+        ep = ep._replace(agent_block=n)
     return _rhs_with(float(t), x, ep, optional_calls(ep))
 
 
@@ -700,7 +1036,8 @@ def _rhs_with(t, x, ep, calls):
     return x_dot, out
 
 
-__all__ = ["Work", "new_work", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
+__all__ = ["Work", "Blocks", "BlockArrays", "new_work", "new_blocks", "block_arrays",
+           "block_view", "block_end", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
            "PlantParams", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS",
            "OPTIONAL", "optional_calls", "optional_used", "optional_signatures"]

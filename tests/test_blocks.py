@@ -149,3 +149,23 @@ def test_a_batch_of_fleets_in_blocks_gives_each_run_alone():
     for i, one in enumerate(runs):
         xr.testing.assert_identical(batch.result(i).dataset,
                                     flotilla.simulate(one, chunk_steps=15).dataset)
+
+
+def test_a_run_in_one_block_neither_compiles_nor_loads_the_blocked_step():
+    """In a new process, a short paper run: advance_blocks and scatter_blocks have no
+    overload, so the run looked neither up (engine.step.optional_calls). With an empty
+    cache this also shows that the step does not link them (a linked callee is compiled
+    with its caller); with a warm one, the callee's code would be inside the caller's cached
+    object and not show here."""
+    import subprocess
+    import sys
+
+    code = ("import flotilla\n"
+            "from flotilla.engine import step\n"
+            "flotilla.simulate(flotilla.load_scenario('paper')"
+            ".with_value('simulation.duration', 0.05))\n"
+            "print(len(step.advance_blocks.overloads), len(step.scatter_blocks.overloads),"
+            " len(step.advance.overloads))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=600)
+    assert out.stdout.split() == ["0", "0", "1"]

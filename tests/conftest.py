@@ -5,8 +5,9 @@ import pytest
 import flotilla
 
 
-#: Two AUVs with every optional stage of the step on (engine.step.OPTIONAL): the safety
-#: filter, thrusters with a lag and anti-windup, biased sensors, a varying current.
+#: Two AUVs with every optional stage of the step on (engine.step.OPTIONAL) but the blocked
+#: step's (a fleet in blocks of agents: tests/test_blocks.py): the safety filter, thrusters
+#: with a lag and anti-windup, biased sensors, a varying current.
 EVERY_OPTIONAL_STAGE = """
 obstacle = []
 [simulation]

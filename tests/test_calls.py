@@ -12,7 +12,7 @@ from flotilla.engine.calls import Address, address_of, call_at, signature_key
 from flotilla.engine.layout import prepare
 from flotilla.engine.loop import Kernels, advance_at, evaluate_at, initial_state, kernels_for
 from flotilla.engine.layout import unpack
-from flotilla.engine.step import new_work, step_end, vehicle_stage
+from flotilla.engine.step import block_end, fleet_end, new_work, vehicle_stage
 from test_safety_engine import HEAD_ON
 
 _VEC = types.Array(types.float64, 1, "C")
@@ -209,17 +209,20 @@ def test_each_optional_stage_a_scenario_runs_is_looked_up(case, stages):
 
 @njit(error_model="numpy", _nrt=False)
 def _stage_and_step_end(t, x, x_new, ep, ws):
-    """Not cached: its module holds the inlined code of vehicle_stage and step_end."""
+    """Not cached: its module holds the inlined code of vehicle_stage and of the step's end
+    (block_end, fleet_end)."""
     from_x = unpack(x, ep.slot_offset.shape[1], ep.centres.shape[0])
     to_x = unpack(x_new, ep.slot_offset.shape[1], ep.centres.shape[0])
     vehicle_stage(np.int64(1), t, 10.0, -0.7, ws.ys, from_x.weights, ws.wc, ep, ws)
-    step_end(t, 0.01, t + 0.01, ws.wc, from_x, to_x, ep, ws)
+    block_end(0.01, ws.wc, from_x, to_x, ep, ws)
+    fleet_end(t, t + 0.01, from_x, to_x, ep, ws)
 
 
 def test_the_optional_stages_are_not_linked_into_the_step(short_paper):
-    """The code that calls the optional stages (vehicle_stage and step_end, inlined into a
-    harness compiled here) holds no reference to them, not even a declaration: their code is
-    neither compiled for nor linked into a run that does not use them."""
+    """The code that calls the optional stages (vehicle_stage, block_end and fleet_end,
+    inlined into a harness compiled here) holds no reference to them, not even a
+    declaration: their code is neither compiled for nor linked into a run that does not use
+    them."""
     from flotilla.engine.step import OPTIONAL
 
     p, _ = short_paper.params()

@@ -342,10 +342,10 @@ def block_count(ws):
 
 
 @jit_stage
-def block_vsps(ws, wb, first, stages):
-    """The VSP stage values and derivatives of stages 0 .. stages - 1 of the block wb's agents
-    (from agent ``first``) from the fleet's ws."""
-    for s in range(stages):
+def block_vsps(ws, wb, first):
+    """The VSP stage values and derivatives of the four stages of the block wb's agents (from
+    agent ``first``) from the fleet's ws."""
+    for s in range(4):
         for r in range(NVSP):
             for j in range(wb.vs.shape[2]):
                 wb.vs[s, r, j] = ws.vs[s, r, first + j]
@@ -757,7 +757,7 @@ def held_inputs(t, s, ep, ws):
     """What is held over the step from t: the sensors' noise sample (white + the state's bias;
     vehicles.sensors) and the current over ground (the state's variation; ocean.current).
     Called through its address (:data:`OPTIONAL`), and only with one of them
-    (:func:`step_end`, :func:`evaluate`): inlined, with
+    (:func:`fleet_end`, :func:`evaluate`): inlined, with
     :func:`step_discrete`, a cold compile measured 62.7-64.6 s against 62.1 s called."""
     if ep.use_sensors:
         measurement_noise(t, ep.sensor_rate, ep.sensor_seed, ep.pose_std, ep.velocity_std,
@@ -796,31 +796,46 @@ def advance(t, x, x_new, h, t_new, wc, ep, ws):
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    vsp_steps(t, h, s_new, ep, ws)
-    for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
-        if j < 3:
-            s = j + 1
-            rk4_stage(ws.y, ws.kk[j], RK4_NODES[s] * h, ws.ys)
-            ts, y, weights = t + RK4_NODES[s] * h, ws.ys, s_old.weights
-        else:  # one copy of the stage's code for all four (compile time)
-            s = j - 3
-            step_end(t, h, t_new, wc, s_old, s_new, ep, ws)
-            ts, y, weights = t_new, ws.y, s_new.weights
-        m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-        vehicle_stage(s, ts, m, m_dot, y, weights, wc, ep, ws)
+    vsp_steps(t, h, t_new, s_new, ep, ws)
+    vehicles_step(t, h, t_new, wc, s_old, s_new, s_old, s_new, True, ep, ws, ws)
 
 
 @jit_stage
-def vsp_steps(t, h, s_new, ep, ws):
+def vsp_steps(t, h, t_new, s_new, ep, ws):
     """The VSPs' stages 1-3 of the step from t (their first in ws.dv[0]), their RK4
-    combination into ws.vs[0] and s_new (eqs. 42-47 for the whole fleet: the potential fields
-    couple the agents)."""
+    combination into ws.vs[0] and s_new, and their first stage of the next step at t_new
+    (eqs. 42-47 for the whole fleet: the potential fields couple the agents; the vehicles'
+    stages read none of what the stage at t_new overwrites)."""
     for s in range(1, 4):
         rk4_stage(ws.vs[0], ws.dv[s - 1], RK4_NODES[s] * h, ws.vs[s])
         vsp_stage(s, t + RK4_NODES[s] * h, ep, ws)
     rk4_combine(ws.vs[0], ws.dv, h, ws.vs[0])
     v = ws.vs[0]
     store_vsps(v[VSP_Q:VSP_Q + 2], v[VSP_P:VSP_P + 2], v[VSP_PSI], s_new)
+    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
+    vsp_stage(first, t_new, ep, ws)
+
+
+@jit_stage
+def vehicles_step(t, h, t_new, wc, s_old, s_new, b_old, b_new, last, ep, ws, wb):
+    """The vehicles' part of the step from t for the agents of the Work wb (b_old, b_new:
+    their State views before and after; the whole fleet's s_old, s_new and ws): stages 1-3,
+    the RK4 combination and weight update (:func:`block_end`), the fleet's discrete states
+    and held inputs when ``last`` (:func:`fleet_end`), then the first stage of the next step
+    at t_new. Given the VSP stages in wb."""
+    for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
+        if j < 3:
+            s = j + 1
+            rk4_stage(wb.y, wb.kk[j], RK4_NODES[s] * h, wb.ys)
+            ts, y, weights = t + RK4_NODES[s] * h, wb.ys, b_old.weights
+        else:  # one copy of the stage's code for all four (compile time)
+            s = j - 3
+            block_end(h, wc, b_old, b_new, ep, wb)
+            if last:
+                fleet_end(t, t_new, s_old, s_new, ep, ws)
+            ts, y, weights = t_new, wb.y, b_new.weights
+        m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
+        vehicle_stage(s, ts, m, m_dot, y, weights, wc, ep, wb)
 
 
 @jit_inner
@@ -828,42 +843,26 @@ def advance_blocks(t, x, x_new, h, t_new, wc, ep, ws):
     """:func:`advance` for a fleet in blocks of agents (:class:`Blocks`, from
     engine.layout.agent_block), so that each block's stages, weights and features stay in
     the cache: the VSPs' stages, their combination and the first VSP stage of the next step
-    for the whole fleet; then, block by block, the vehicles' stages 1-3, their RK4
-    combination and weight update (:func:`block_end`) and the first stage of the next step,
-    whose signals the monitors and the record read go to the fleet's arrays
-    (:func:`gather_signals`). The vehicles of different agents interact only through the
-    VSPs, so every agent's numbers are those of :func:`advance` bit for bit
+    for the whole fleet; then, block by block, the vehicles' part of the step
+    (:func:`vehicles_step`), whose signals the monitors and the record read go to the
+    fleet's arrays (:func:`gather_signals`). The vehicles of different agents interact only
+    through the VSPs, so every agent's numbers are those of :func:`advance` bit for bit
     (tests/test_blocks.py; the one exception, in a run already failing: vmath.cos_sin falls
     back to libm for a whole block when one of its headings is not finite or beyond
-    TRIG_MAX). Called through its address (:data:`OPTIONAL`), and only with
-    more than one block: a paper-sized fleet neither compiles nor links it."""
+    TRIG_MAX). Called through its address (:data:`OPTIONAL`), and only with more than one
+    block: a paper-sized fleet neither compiles nor links it."""
     n = ep.slot_offset.shape[1]
     n_p = ep.centres.shape[0]
     s_old = unpack(x, n, n_p)
     s_new = unpack(x_new, n, n_p)
-    vsp_steps(t, h, s_new, ep, ws)
-    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
-    vsp_stage(first, t_new, ep, ws)  # every VSP at t_new is in s_new
+    vsp_steps(t, h, t_new, s_new, ep, ws)
     nb = block_count(ws)
     size = ws.blocks.size
     for b in range(nb):
         wb, i0 = block_view(ws, b), ws.blocks.starts[b]
-        so = agents_of(s_old, i0, size)
-        sn = agents_of(s_new, i0, size)
-        block_vsps(ws, wb, i0, 4)
-        for j in range(4):  # vehicle stages 1, 2, 3; then the first stage of the next step
-            if j < 3:
-                s = j + 1
-                rk4_stage(wb.y, wb.kk[j], RK4_NODES[s] * h, wb.ys)
-                ts, y, weights = t + RK4_NODES[s] * h, wb.ys, so.weights
-            else:
-                s = j - 3
-                block_end(h, wc, so, sn, ep, wb)
-                if b == nb - 1:
-                    fleet_end(t, t_new, s_old, s_new, ep, ws)
-                ts, y, weights = t_new, wb.y, sn.weights
-            m, m_dot = funnel(ts, ep.funnel_kb, ep.funnel_kl, ep.funnel_kz)
-            vehicle_stage(s, ts, m, m_dot, y, weights, wc, ep, wb)
+        block_vsps(ws, wb, i0)
+        vehicles_step(t, h, t_new, wc, s_old, s_new, agents_of(s_old, i0, size),
+                      agents_of(s_new, i0, size), b == nb - 1, ep, ws, wb)
         gather_signals(wb, ws, i0)
 
 
@@ -878,23 +877,10 @@ def block_end(h, wc, s_old, s_new, ep, wb):
 
 
 @jit_stage
-def step_end(t, h, t_new, wc, s_old, s_new, ep, ws):
-    """The end of the step from t to t_new = t + h: the vehicles' RK4 combination into ws.y
-    and s_new, the weights' closed form (eq. 54) (:func:`block_end`); then what the first
-    stage of the next step needs before its vehicle stage: the VSPs' stage at t_new (every
-    new VSP value is in s_new), the discrete states and the inputs held over the step
-    (:func:`fleet_end`)."""
-    block_end(h, wc, s_old, s_new, ep, ws)
-    first = np.int64(0)  # a run-time 0: a literal would compile a second version of the callee
-    vsp_stage(first, t_new, ep, ws)
-    fleet_end(t, t_new, s_old, s_new, ep, ws)
-
-
-@jit_stage
 def fleet_end(t, t_new, s_old, s_new, ep, ws):
-    """The end of the step from t to t_new for the whole fleet, after the vehicles' RK4
-    combination: the discrete states carried and stepped, then the inputs held over the next
-    step, which its first vehicle stage needs (with them, one block of agents:
+    """The end of the step from t to t_new for the whole fleet, after the (last block's)
+    vehicles' RK4 combination: the discrete states carried and stepped, then the inputs held
+    over the next step, which its first vehicle stage needs (with them, one block of agents:
     engine.layout.agent_block)."""
     n = ep.slot_offset.shape[1]
     for i in range(n):  # the discrete states, carried
@@ -1037,7 +1023,8 @@ def _rhs_with(t, x, ep, calls):
 
 
 __all__ = ["Work", "Blocks", "BlockArrays", "new_work", "new_blocks", "block_arrays",
-           "block_view", "block_end", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
+           "block_view", "block_end", "fleet_end", "vehicles_step", "vsp_steps", "advance_blocks",
+           "scatter_blocks", "evaluate", "advance", "step_signatures", "VECTOR", "vsp_stage", "obstacles_at", "vehicle_stage",
            "PlantParams", "PlantWork", "control_stage", "plant_stage", "safety_stage",
            "stage_features", "index_rates", "rhs", "Outputs", "SUBSTEPS",
            "OPTIONAL", "optional_calls", "optional_used", "optional_signatures"]
